@@ -1,0 +1,96 @@
+"""The one canonical skeleton: NTU RGB+D (Kinect v2) 25 joints, metres, Y up, 30 fps.
+
+Canonical motion of one person and frame is a (25, 3) array: slot 0 is the root (SpineBase)
+position, slot j > 0 the unit vector from PARENTS[j] to joint j (the paper's representation).
+Joint positions come back by forward kinematics with per-dataset mean limb lengths.
+"""
+import numpy as np
+
+JOINT_NAMES = [
+    "SpineBase", "SpineMid", "Neck", "Head",
+    "ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
+    "ShoulderRight", "ElbowRight", "WristRight", "HandRight",
+    "HipLeft", "KneeLeft", "AnkleLeft", "FootLeft",
+    "HipRight", "KneeRight", "AnkleRight", "FootRight",
+    "SpineShoulder", "HandTipLeft", "ThumbLeft", "HandTipRight", "ThumbRight",
+]
+NUM_JOINTS = 25
+ROOT = 0
+
+# (parent, child) limbs, in the order the ActFormer/NTU preprocessing lists them.
+LIMBS = [
+    (2, 3), (20, 2), (20, 8), (8, 9), (9, 10), (10, 11), (11, 23), (11, 24), (1, 20), (0, 1),
+    (0, 16), (16, 17), (17, 18), (18, 19), (0, 12), (12, 13), (13, 14), (14, 15), (20, 4),
+    (4, 5), (5, 6), (6, 7), (7, 21), (7, 22),
+]
+PARENTS = [-1] * NUM_JOINTS
+for _p, _c in LIMBS:
+    PARENTS[_c] = _p
+
+# Undirected edges of the NTU-25 graph (the discriminator and the recognizer use them).
+EDGES = sorted((min(p, c), max(p, c)) for p, c in LIMBS)
+
+
+def _fk_order():
+    order, frontier = [ROOT], [ROOT]
+    while frontier:
+        nxt = [c for p in frontier for c in range(NUM_JOINTS) if PARENTS[c] == p]
+        order += nxt
+        frontier = nxt
+    return order
+
+
+FK_ORDER = _fk_order()  # parents before children
+assert sorted(FK_ORDER) == list(range(NUM_JOINTS))
+
+# Feet (ankles and foot joints) — used to put the ground at y = 0.
+FOOT_JOINTS = [14, 15, 18, 19]
+
+
+def to_canonical(joints, eps=1e-8):
+    """Joint positions (..., 25, 3) -> canonical (..., 25, 3): root position + unit limb vectors."""
+    joints = np.asarray(joints, dtype=np.float64)
+    out = np.empty_like(joints)
+    out[..., 0, :] = joints[..., 0, :]
+    child = np.arange(1, NUM_JOINTS)
+    parent = np.array(PARENTS[1:])
+    vec = joints[..., child, :] - joints[..., parent, :]
+    norm = np.linalg.norm(vec, axis=-1, keepdims=True)
+    out[..., 1:, :] = vec / np.maximum(norm, eps)
+    return out
+
+
+def limb_lengths(joints):
+    """Per-limb lengths (..., 25) from joint positions; entry 0 (root) is 0."""
+    joints = np.asarray(joints, dtype=np.float64)
+    lengths = np.zeros(joints.shape[:-1])
+    for c in range(1, NUM_JOINTS):
+        lengths[..., c] = np.linalg.norm(joints[..., c, :] - joints[..., PARENTS[c], :], axis=-1)
+    return lengths
+
+
+def fk(canonical, lengths):
+    """Canonical (..., 25, 3) + limb lengths (25,) -> joint positions (..., 25, 3). numpy or torch."""
+    try:
+        import torch
+        if isinstance(canonical, torch.Tensor):
+            return _fk_torch(canonical, lengths)
+    except ImportError:  # pragma: no cover
+        pass
+    canonical = np.asarray(canonical)
+    lengths = np.asarray(lengths, dtype=canonical.dtype)
+    pos = np.empty_like(canonical)
+    pos[..., 0, :] = canonical[..., 0, :]
+    for j in FK_ORDER[1:]:
+        pos[..., j, :] = pos[..., PARENTS[j], :] + lengths[j] * canonical[..., j, :]
+    return pos
+
+
+def _fk_torch(canonical, lengths):
+    import torch
+    lengths = torch.as_tensor(lengths, dtype=canonical.dtype, device=canonical.device)
+    pos = [None] * NUM_JOINTS
+    pos[0] = canonical[..., 0, :]
+    for j in FK_ORDER[1:]:
+        pos[j] = pos[PARENTS[j]] + lengths[j] * canonical[..., j, :]
+    return torch.stack(pos, dim=-2)
