@@ -1,0 +1,143 @@
+"""Config dataclasses and YAML loading. Unknown keys and bad values fail loudly, naming the key."""
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+CONFIG_DIR = Path(__file__).parent / "configs"
+
+
+class ConfigError(ValueError):
+    pass
+
+
+@dataclass
+class ModelConfig:
+    persons: int = 2            # P
+    frames: int = 60            # T: generated frames (= latent steps)
+    num_classes: int = 26
+    latent_size: int = 120      # Z
+    embed_dim: int = 200
+    depth: int = 2              # pairs of (I-Former, T-Former) blocks
+    num_heads: int = 8
+    mlp_ratio: float = 2.0
+    out_normalize: str = "skeleton"   # skeleton | smpl | none
+    spectral_norm_g: bool = True
+    spectral_norm_d: bool = True
+    gp_scale: float = 100.0     # s_c = gp_scale * (c + 1) / Z
+    num_joints: int = 25
+
+
+@dataclass
+class TrainConfig:
+    batch_size: int = 64
+    lr_g: float = 2e-4
+    lr_d: float = 2e-4
+    betas: tuple = (0.0, 0.999)
+    d_steps: int = 4            # discriminator steps per generator step
+    epochs: int = 500
+    ema: float = 0.999          # 0 disables the EMA generator
+    bf16: bool = False
+    class_balanced: bool = False
+    checkpoint_every: int = 200  # cycles
+    log_every: int = 10
+    seed: int = 0
+    threads: int = 0            # 0 = torch default
+
+
+@dataclass
+class Config:
+    name: str = "custom"
+    data: str = ""              # dataset file, relative to the repository root
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def _fill(cls, values, where):
+    if values is None:
+        return cls()
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {type(values).__name__}")
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(known)}")
+    out = cls()
+    for key, value in values.items():
+        default = getattr(out, key)
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}.{key}: expected true/false, got {value!r}")
+        elif isinstance(default, (int, float)) and not isinstance(default, bool):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{where}.{key}: expected a number, got {value!r}")
+            value = type(default)(value) if isinstance(default, float) or float(value).is_integer() else value
+            if isinstance(default, int) and not float(value).is_integer():
+                raise ConfigError(f"{where}.{key}: expected an integer, got {value!r}")
+        elif isinstance(default, tuple):
+            value = tuple(float(v) for v in value)
+        setattr(out, key, value)
+    return out
+
+
+def validate(cfg: Config):
+    m, t = cfg.model, cfg.train
+    checks = [
+        (m.persons >= 1, "model.persons must be >= 1"),
+        (m.frames >= 8, "model.frames must be >= 8"),
+        (m.num_classes >= 1, "model.num_classes must be >= 1"),
+        (m.latent_size >= 1, "model.latent_size must be >= 1"),
+        (m.embed_dim % m.num_heads == 0, f"model.embed_dim ({m.embed_dim}) must be divisible by model.num_heads ({m.num_heads})"),
+        (m.embed_dim % 2 == 0, "model.embed_dim must be even (half temporal, half per-person positional channels)"),
+        (m.depth >= 1, "model.depth must be >= 1"),
+        (m.out_normalize in ("skeleton", "smpl", "none"), f"model.out_normalize must be skeleton|smpl|none, got {m.out_normalize!r}"),
+        (m.num_joints == 25, "model.num_joints must be 25 (the canonical NTU-25 skeleton)"),
+        (t.batch_size >= 1, "train.batch_size must be >= 1"),
+        (t.lr_g > 0 and t.lr_d > 0, "train.lr_g and train.lr_d must be > 0"),
+        (len(t.betas) == 2 and all(0 <= b < 1 for b in t.betas), "train.betas must be two floats in [0, 1)"),
+        (t.d_steps >= 1, "train.d_steps must be >= 1"),
+        (0 <= t.ema < 1, "train.ema must be in [0, 1)"),
+        (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise ConfigError(msg)
+    return cfg
+
+
+def from_dict(values, where="config"):
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where}: top level must be a mapping")
+    unknown = sorted(set(values) - {"name", "data", "model", "train"})
+    if unknown:
+        raise ConfigError(f"{where}: unknown top-level key(s) {unknown}")
+    cfg = Config(
+        name=str(values.get("name", "custom")),
+        data=str(values.get("data", "") or ""),
+        model=_fill(ModelConfig, values.get("model"), f"{where}: model"),
+        train=_fill(TrainConfig, values.get("train"), f"{where}: train"),
+    )
+    return validate(cfg)
+
+
+def load_config(name_or_path):
+    """A packaged config name (e.g. 'ntu120_2p') or a YAML file path."""
+    path = Path(name_or_path)
+    if not path.exists():
+        candidate = CONFIG_DIR / f"{name_or_path}.yaml"
+        if not candidate.exists():
+            names = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+            raise ConfigError(f"config {name_or_path!r}: no such file, and not a packaged config {names}")
+        path = candidate
+    try:
+        values = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: invalid YAML: {e}") from None
+    return from_dict(values, where=str(path))
+
+
+def to_dict(cfg: Config):
+    d = dataclasses.asdict(cfg)
+    d["train"]["betas"] = list(d["train"]["betas"])
+    return d
