@@ -53,5 +53,7 @@ class Discriminator(nn.Module):
         h = torch.cat([x, flow], 1)
         for layer in self.layers:
             h = F.leaky_relu(layer(h), 0.2)
-        h = F.leaky_relu(self.final_conv(h), 0.2).sum(dim=(2, 3))   # sum over time and space
+        # fp32: oneDNN's bf16 Conv2d returns non-finite values for this shape at batch >= 32 (CPU)
+        with torch.autocast(h.device.type, enabled=False):
+            h = F.leaky_relu(self.final_conv(h.float()), 0.2).sum(dim=(2, 3))  # sum over time and space
         return self.linear(h).squeeze(1) + (self.class_embed(class_id) * h).sum(1)

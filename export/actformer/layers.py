@@ -23,6 +23,11 @@ class SpectralNorm(nn.Module):
         self.register_buffer("v", v)
 
     def forward(self, weight):
+        # fp32 always: under bf16 autocast the power iteration and sigma would lose too much
+        with torch.autocast(weight.device.type, enabled=False):
+            return self._normalise(weight.float()).to(weight.dtype)
+
+    def _normalise(self, weight):
         mat = weight.reshape(self.groups, self.u.shape[1], -1)
         if self.training:
             with torch.no_grad():
@@ -31,7 +36,8 @@ class SpectralNorm(nn.Module):
                 u = F.normalize(torch.bmm(wd, v.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
                 self.u.copy_(u)
                 self.v.copy_(v)
-        sigma = torch.einsum("gr,grc,gc->g", self.u, mat, self.v)
+        # clones: u, v change in place at the next forward, autograd must keep these
+        sigma = torch.einsum("gr,grc,gc->g", self.u.clone(), mat, self.v.clone())
         return (mat / sigma[:, None, None]).reshape(weight.shape)
 
 

@@ -12,6 +12,7 @@ Every problem raises BVHError (a ValueError) whose message starts with "file:lin
 """
 import gzip
 import math
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +32,7 @@ class BVH:
     motion: np.ndarray     # (F, C) float64, all channel values in file order
     path: str = "<string>"
     channel_index: list = field(default_factory=list)  # per joint: column of its first channel
+    is_end: list = field(default_factory=list)          # per joint: True for End Sites
 
     @property
     def num_frames(self):
@@ -54,7 +56,7 @@ def read_bvh(path):
         else:
             with open(path, "rb") as f:
                 raw = f.read()
-    except (OSError, EOFError, gzip.BadGzipFile) as e:  # corrupt gzip, missing file
+    except (OSError, EOFError, zlib.error) as e:  # missing file, corrupt gzip (BadGzipFile is an OSError)
         raise BVHError(f"{path}:0: cannot read: {e}") from e
     return parse_bvh(raw.decode("utf-8", errors="replace"), path)
 
@@ -80,7 +82,7 @@ def parse_bvh(text, path="<string>"):
         toks += [(t, i) for t in parts]
     if motion_line is None:
         fail(len(lines), "no MOTION section")
-    names, parents, offsets, channels = [], [], [], []
+    names, parents, offsets, channels, ends = [], [], [], [], []
     pos, stack = 0, []  # stack of open joint indices
 
     def take(expect=None):
@@ -150,6 +152,7 @@ def parse_bvh(text, path="<string>"):
         parents.append(stack[-1] if stack else -1)
         offsets.append(off)
         channels.append(chans)
+        ends.append(end)
         stack.append(len(names) - 1)
         if end:  # End Site: its block must close right away
             take("}")
@@ -205,10 +208,10 @@ def parse_bvh(text, path="<string>"):
     except ValueError:  # find the offending line for the message
         for parts, ln in zip(rows, row_lines):
             try:
-                [float(p) for p in parts]
+                np.array(parts, dtype=np.float64)
             except ValueError:
                 fail(ln, "non-numeric value in motion line")
-        raise
+        fail(row_lines[0], "non-numeric value in motion line")
     bad = ~np.isfinite(motion)
     if bad.any():
         r = int(np.argwhere(bad)[0, 0])
@@ -219,7 +222,7 @@ def parse_bvh(text, path="<string>"):
         index.append(c)
         c += len(ch)
     return BVH(names, parents, np.array(offsets, dtype=np.float64).reshape(-1, 3), channels,
-               frame_time, motion, path, index)
+               frame_time, motion, path, index, ends)
 
 
 def _axis_rotation(axis, deg):

@@ -1,0 +1,147 @@
+"""Benchmarks that print ratios measured in one run (never timed tests).
+
+    python -m actformer.bench train --config ntu120_2p [--cycles 3] [--warmup 1]
+      seconds per training cycle (4 D + 1 G steps, batch 64) and samples/s: the straightforward
+      reference loop (fp32, separate real/fake D passes, one G call per D step) against the
+      optimised trainer (batched fakes, one D pass for real+fake, optional bf16).
+    python -m actformer.bench infer --model public/models/ID.onnx
+      time per sample for onnxruntime (CPU) and PyTorch (B=1 and B=8).
+"""
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .config import load_config
+from .discriminator import Discriminator
+from .generator import Generator, motion_to_channels
+
+
+class _SyntheticFeeder:
+    """Random crops of the right shape: the benchmark must not depend on a built dataset."""
+    def __init__(self, persons, classes, frames):
+        self.persons, self.classes, self.frames = persons, classes, frames
+        self.num_windows = 1000
+
+    def sample_batch(self, b, rng):
+        x = torch.from_numpy(rng.standard_normal((b, self.persons * 3, 25, self.frames)).astype(np.float32))
+        return x, torch.from_numpy(rng.integers(0, self.classes, b))
+
+    def windows_per_class(self):
+        return np.ones(self.classes, dtype=np.int64)
+
+
+def reference_cycle(G, D, opt_g, opt_d, feeder, cfg, rng):
+    """The straightforward loop: per D step a fresh G call, real and fake through D separately."""
+    m, t = cfg.model, cfg.train
+    b = t.batch_size
+    for _ in range(t.d_steps):
+        x, y = feeder.sample_batch(b, rng)
+        with torch.no_grad():
+            fake = motion_to_channels(G(y, torch.randn(b, m.latent_size, m.frames)))
+        loss = F.relu(1 - D(x, y)).mean() + F.relu(1 + D(fake, y)).mean()
+        opt_d.zero_grad()
+        loss.backward()
+        opt_d.step()
+    y = torch.randint(0, m.num_classes, (b,))
+    loss_g = -D(motion_to_channels(G(y, torch.randn(b, m.latent_size, m.frames))), y).mean()
+    opt_g.zero_grad()
+    loss_g.backward()
+    opt_g.step()
+
+
+def bench_train(args):
+    import types
+    from .train import Trainer
+    cfg = load_config(args.config)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    m, t = cfg.model, cfg.train
+    feeder = _SyntheticFeeder(m.persons, m.num_classes, m.frames)
+    rng = np.random.default_rng(0)
+
+    def timed(fn):
+        for _ in range(args.warmup):
+            fn()
+        start = time.perf_counter()
+        for _ in range(args.cycles):
+            fn()
+        return (time.perf_counter() - start) / args.cycles
+
+    results = {}
+    torch.manual_seed(0)
+    G, D = Generator(m), Discriminator(m)
+    og = torch.optim.Adam(G.parameters(), t.lr_g, betas=tuple(t.betas))
+    od = torch.optim.Adam(D.parameters(), t.lr_d, betas=tuple(t.betas))
+    results["reference_fp32"] = timed(lambda: reference_cycle(G, D, og, od, feeder, cfg, rng))
+    for bf16 in ([False, True] if not args.no_bf16 else [False]):
+        cfg.train.bf16 = bf16
+        ds = types.SimpleNamespace(persons=m.persons, num_classes=m.num_classes, class_names=[str(i) for i in range(m.num_classes)],
+                                   path="synthetic", sha256="", limb_lengths=np.zeros(25), meta={}, name="synthetic")
+        import actformer.data.feeder as feeder_mod
+        real_feeder = feeder_mod.Feeder
+        feeder_mod.Feeder = lambda *a, **k: feeder
+        try:
+            tr = Trainer(cfg, ds, "/tmp/actformer-bench")
+        finally:
+            feeder_mod.Feeder = real_feeder
+        results["optimised_bf16" if bf16 else "optimised_fp32"] = timed(tr.cycle)
+    samples = t.batch_size * (t.d_steps + 1)
+    ref = results["reference_fp32"]
+    out = {"config": cfg.name, "batch": t.batch_size, "d_steps": t.d_steps, "threads": torch.get_num_threads(),
+           "seconds_per_cycle": {k: round(v, 3) for k, v in results.items()},
+           "samples_per_s": {k: round(samples / v, 1) for k, v in results.items()},
+           "speedup_vs_reference": {k: round(ref / v, 2) for k, v in results.items()}}
+    print(json.dumps(out, indent=1))
+
+
+def bench_infer(args):
+    import onnxruntime as ort
+    from .sampling import load_sampler
+    torch.set_num_threads(args.threads or torch.get_num_threads())
+    so = ort.SessionOptions()
+    sess = ort.InferenceSession(args.model, so, providers=["CPUExecutionProvider"])
+    sampler = load_sampler(args.model)
+    out = {"model": args.model, "onnx_bytes": __import__("os").path.getsize(args.model)}
+    torch_model = sampler.torch_model() if args.checkpoint is None else load_sampler(args.checkpoint).torch_model()
+    for b in (1, 8):
+        cls = np.zeros(b, dtype=np.int64)
+        noise = np.random.default_rng(0).standard_normal((b, sampler.latent_size, sampler.frames)).astype(np.float32)
+        def run_ort():
+            sess.run(None, {"class_id": cls, "noise": noise})
+        def run_torch():
+            with torch.no_grad():
+                torch_model(torch.from_numpy(cls), torch.from_numpy(noise))
+        for name, fn in (("onnxruntime", run_ort), ("pytorch", run_torch)):
+            fn()
+            n = max(3, args.cycles * 3)
+            start = time.perf_counter()
+            for _ in range(n):
+                fn()
+            out[f"{name}_ms_per_sample_B{b}"] = round((time.perf_counter() - start) / n / b * 1000, 3)
+    print(json.dumps(out, indent=1))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="what", required=True)
+    tr = sub.add_parser("train")
+    tr.add_argument("--config", required=True)
+    tr.add_argument("--cycles", type=int, default=3)
+    tr.add_argument("--warmup", type=int, default=1)
+    tr.add_argument("--threads", type=int, default=0)
+    tr.add_argument("--no-bf16", action="store_true")
+    inf = sub.add_parser("infer")
+    inf.add_argument("--model", required=True)
+    inf.add_argument("--checkpoint")
+    inf.add_argument("--cycles", type=int, default=5)
+    inf.add_argument("--threads", type=int, default=0)
+    args = ap.parse_args(argv)
+    bench_train(args) if args.what == "train" else bench_infer(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,95 @@
+"""Motion-generation metrics on recognizer features (the ACTOR / ActFormer protocol).
+
+FID (Frechet distance of Gaussians fitted to features), recognition accuracy (mean per-class
+recall), diversity (mean distance of random pairs), multimodality (mean distance of same-class
+pairs), and the 95% interval over repeats, all in plain numpy.
+"""
+import numpy as np
+
+
+def gaussian_stats(features):
+    """Mean and (unbiased) covariance of features (N, D), float64."""
+    x = np.asarray(features, np.float64)
+    if len(x) < 2:
+        raise ValueError(f"need at least 2 feature vectors for a covariance, got {len(x)}")
+    return x.mean(axis=0), np.cov(x, rowvar=False)
+
+
+def _sqrt_psd(a):
+    w, v = np.linalg.eigh((a + a.T) / 2)
+    return (v * np.sqrt(np.clip(w, 0, None))) @ v.T
+
+
+def fid_from_stats(mu1, sigma1, mu2, sigma2):
+    """|mu1 - mu2|^2 + tr(S1 + S2 - 2 (S1 S2)^(1/2)).
+
+    tr (S1 S2)^(1/2) = sum sqrt(eig(S1^(1/2) S2 S1^(1/2))): the inner matrix is symmetric PSD, so
+    eigh is exact and real where scipy's sqrtm of the non-symmetric product can go complex."""
+    mu1, mu2 = np.asarray(mu1, np.float64), np.asarray(mu2, np.float64)
+    s1, s2 = np.atleast_2d(sigma1).astype(np.float64), np.atleast_2d(sigma2).astype(np.float64)
+    r = _sqrt_psd(s1)
+    inner = r @ s2 @ r
+    tr_covmean = np.sqrt(np.clip(np.linalg.eigvalsh((inner + inner.T) / 2), 0, None)).sum()
+    diff = mu1 - mu2
+    return float(max(diff @ diff + np.trace(s1) + np.trace(s2) - 2 * tr_covmean, 0.0))
+
+
+def fid(features_a, features_b):
+    return fid_from_stats(*gaussian_stats(features_a), *gaussian_stats(features_b))
+
+
+def per_class_recall(pred, labels, num_classes):
+    """(num_classes,) recall of each class; nan where a class has no samples."""
+    pred, labels = np.asarray(pred), np.asarray(labels)
+    out = np.full(num_classes, np.nan)
+    for c in range(num_classes):
+        m = labels == c
+        if m.any():
+            out[c] = np.mean(pred[m] == c)
+    return out
+
+
+def accuracy(pred, labels, num_classes):
+    """Mean per-class recall over the classes present (balanced accuracy)."""
+    return float(np.nanmean(per_class_recall(pred, labels, num_classes)))
+
+
+def _pairs(n, count, rng):
+    """`count` index pairs (i, j), i != j, uniform over ordered pairs. ACTOR also allows i == j,
+    which adds zero distances and biases both metrics down by about 1/n."""
+    i = rng.integers(0, n, count)
+    j = (i + rng.integers(1, n, count)) % n
+    return i, j
+
+
+def diversity(features, rng, pairs=200):
+    """Mean L2 distance between `pairs` random pairs of samples."""
+    x = np.asarray(features, np.float64)
+    if len(x) < 2:
+        return float("nan")
+    i, j = _pairs(len(x), pairs, rng)
+    return float(np.linalg.norm(x[i] - x[j], axis=1).mean())
+
+
+def multimodality(features, labels, rng, pairs_per_class=20):
+    """Mean L2 distance between `pairs_per_class` random same-class pairs, averaged over the
+    classes with at least two samples."""
+    x, labels = np.asarray(features, np.float64), np.asarray(labels)
+    dists = []
+    for c in np.unique(labels):
+        idx = np.flatnonzero(labels == c)
+        if len(idx) < 2:
+            continue
+        i, j = _pairs(len(idx), pairs_per_class, rng)
+        dists.append(np.linalg.norm(x[idx[i]] - x[idx[j]], axis=1).mean())
+    return float(np.mean(dists)) if dists else float("nan")
+
+
+def mean_ci(values, z=1.96):
+    """(mean, half-width of the 95% interval) over repeats, as ACTOR reports it:
+    1.96 * std / sqrt(n), std with ddof = 0."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return float("nan"), float("nan")
+    return float(v.mean()), float(z * v.std() / np.sqrt(len(v)))

@@ -1,0 +1,432 @@
+"""GAN training: hinge loss, Adam (lr 2e-4, betas (0, 0.999)), 4 discriminator steps per
+generator step, batch 64, random 60-frame crops.
+
+    python -m actformer.train --config cmu_2p [--data FILE] [--resume [CKPT]] [--steps N] [--out DIR]
+
+Live checkpoints go to ~/.cache/actformer/runs/<name>/ (outside the work tree): written to a
+temporary file then renamed, every `checkpoint_every` cycles and on SIGTERM/SIGINT. `--resume`
+continues bit-exactly from a full checkpoint, or from a compact fp16 snapshot (see `snapshot`).
+Multi-process: `torchrun --nproc_per_node N -m actformer.train ...` (gloo on CPU, nccl on GPU).
+"""
+import argparse
+import copy
+import csv
+import json
+import math
+import os
+import platform
+import signal
+import sys
+import time
+from contextlib import nullcontext
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .config import Config, ConfigError, from_dict, load_config, to_dict
+from .discriminator import Discriminator
+from .generator import Generator, motion_to_channels
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+RUNS_DIR = Path(os.environ.get("ACTFORMER_RUNS", Path.home() / ".cache" / "actformer" / "runs"))
+
+
+class DivergenceError(RuntimeError):
+    pass
+
+
+# ---------------------------------------------------------------------------------------------
+# Weights: effective (spectral-normalised) generator weights, EMA, checkpoints
+
+def effective_state(gen: Generator):
+    """State of `gen` with spectral norm applied (W / sigma), keyed like a plain generator."""
+    was_training = gen.training
+    gen.eval()  # eval: read the stored singular vectors, no power iteration
+    out = {}
+    with torch.no_grad():
+        for name, module in gen.named_modules():
+            if hasattr(module, "parametrizations"):
+                out[f"{name}.weight"] = module.weight.detach().clone()
+        for name, tensor in gen.state_dict().items():
+            if ".parametrizations." not in name:
+                out[name] = tensor.detach().clone()
+    gen.train(was_training)
+    return out
+
+
+def plain_generator(model_cfg):
+    """A generator without spectral-norm parametrisations (EMA, export, inference)."""
+    cfg = copy.deepcopy(model_cfg)
+    cfg.spectral_norm_g = False
+    return Generator(cfg)
+
+
+@torch.no_grad()
+def update_ema(ema: Generator, gen: Generator, decay: float):
+    eff = effective_state(gen)
+    for name, tensor in ema.state_dict().items():
+        if tensor.dtype.is_floating_point:
+            tensor.lerp_(eff[name].to(tensor.dtype), 1.0 - decay)
+        else:
+            tensor.copy_(eff[name])
+
+
+def atomic_save(obj, path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def hardware_string():
+    if torch.cuda.is_available():
+        return torch.cuda.get_device_name(0)
+    return f"{platform.processor() or platform.machine()} CPU, {os.cpu_count()} cores"
+
+
+def load_checkpoint(path):
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # truncated or not a checkpoint
+        raise ValueError(f"checkpoint {path} cannot be read: {e}") from None
+    if not isinstance(ckpt, dict) or "G" not in ckpt or "config" not in ckpt:
+        raise ValueError(f"checkpoint {path} is not an actformer checkpoint (no 'G'/'config')")
+    return ckpt
+
+
+def load_generator(path, use_ema=True):
+    """(generator in eval mode, Config, checkpoint dict) from a checkpoint or snapshot."""
+    ckpt = load_checkpoint(path)
+    cfg = from_dict(ckpt["config"], where=f"{path}: config")
+    if use_ema and ckpt.get("G_ema") is not None:
+        gen = plain_generator(cfg.model)
+        gen.load_state_dict({k: v.float() for k, v in ckpt["G_ema"].items()})
+    else:
+        gen = Generator(cfg.model)
+        gen.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["G"].items()})
+    return gen.eval(), cfg, ckpt
+
+
+# ---------------------------------------------------------------------------------------------
+# The trainer
+
+class Trainer:
+    def __init__(self, cfg: Config, dataset, out_dir: Path, rank=0, world_size=1, device="cpu"):
+        from .data.feeder import Feeder
+
+        self.cfg, self.dataset, self.out_dir = cfg, dataset, Path(out_dir)
+        self.rank, self.world_size, self.device = rank, world_size, torch.device(device)
+        m, t = cfg.model, cfg.train
+        if dataset.persons != m.persons:
+            raise ConfigError(f"config {cfg.name}: model.persons={m.persons} but dataset {dataset.path} has {dataset.persons} person(s)")
+        if dataset.num_classes != m.num_classes:
+            raise ConfigError(f"config {cfg.name}: model.num_classes={m.num_classes} but dataset {dataset.path} has {dataset.num_classes} classes {dataset.class_names}")
+        self.feeder = Feeder(dataset, split="train", frames=m.frames, class_balanced=t.class_balanced, seed=t.seed + rank)
+        torch.manual_seed(t.seed)  # identical initial weights on every rank
+        self.G = Generator(m).to(self.device)
+        self.D = Discriminator(m).to(self.device)
+        self.G_ema = plain_generator(m).to(self.device) if t.ema > 0 else None
+        if self.G_ema is not None:
+            self.G_ema.load_state_dict(effective_state(self.G))
+            self.G_ema.eval().requires_grad_(False)
+        self.G_train, self.D_train = self.G, self.D
+        if world_size > 1:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.G_train = DDP(self.G, device_ids=ids)
+            self.D_train = DDP(self.D, device_ids=ids)
+        self.opt_g = torch.optim.Adam(self.G.parameters(), lr=t.lr_g, betas=tuple(float(b) for b in t.betas))
+        self.opt_d = torch.optim.Adam(self.D.parameters(), lr=t.lr_d, betas=tuple(float(b) for b in t.betas))
+        self.gen = torch.Generator().manual_seed(t.seed * 1000003 + rank)  # noise + fake labels
+        self.np_rng = np.random.default_rng(t.seed + 7919 * rank)        # real crops
+        # Fake labels follow the real class frequencies (uniform when sampling is class-balanced).
+        counts = self.feeder.windows_per_class().astype(np.float64)
+        present = (counts > 0).astype(np.float64)
+        self.label_probs = torch.tensor(present / present.sum() if t.class_balanced else counts / counts.sum())
+        self.step, self.wall_time = 0, 0.0
+        self.history = []
+        self.autocast = (torch.autocast(self.device.type, dtype=torch.bfloat16) if t.bf16 else nullcontext())
+
+    # --- one cycle: d_steps discriminator updates, then one generator update -------------------
+    def _fake_labels(self, n):
+        return torch.multinomial(self.label_probs, n, replacement=True, generator=self.gen).to(self.device)
+
+    def _noise(self, n):
+        m = self.cfg.model
+        return torch.randn(n, m.latent_size, m.frames, generator=self.gen).to(self.device)
+
+    def cycle(self):
+        t, b = self.cfg.train, self.cfg.train.batch_size
+        d_stats = []
+        for _ in range(t.d_steps):
+            x_real, y_real = self.feeder.sample_batch(b, self.np_rng)
+            x_real, y_real = x_real.to(self.device), y_real.to(self.device)
+            y_fake = self._fake_labels(b)
+            with torch.no_grad(), self.autocast:  # batch-64 G calls: faster on CPU than one of 256
+                fake = motion_to_channels(self.G_train(y_fake, self._noise(b))).float()
+            with self.autocast:  # real and fake in one discriminator pass
+                logits = self.D_train(torch.cat([x_real, fake]), torch.cat([y_real, y_fake])).float()
+            d_real, d_fake = logits[:b], logits[b:]
+            loss_d = F.relu(1.0 - d_real).mean() + F.relu(1.0 + d_fake).mean()
+            self.opt_d.zero_grad(set_to_none=True)
+            loss_d.backward()
+            self.opt_d.step()
+            d_stats.append((loss_d.item(), d_real.mean().item(), d_fake.mean().item()))
+        # Generator step: D is used without DDP and without parameter grads (it is not updated).
+        self.D.requires_grad_(False)
+        y = self._fake_labels(b)
+        with self.autocast:
+            fake = motion_to_channels(self.G_train(y, self._noise(b)))
+            loss_g = -self.D(fake.float(), y).float().mean()
+        self.opt_g.zero_grad(set_to_none=True)
+        loss_g.backward()
+        self.opt_g.step()
+        self.D.requires_grad_(True)
+        if self.G_ema is not None:
+            update_ema(self.G_ema, self.G, t.ema)
+        self.step += 1
+        ld, dr, df = (float(np.mean(v)) for v in zip(*d_stats))
+        lg = loss_g.item()
+        if not all(math.isfinite(v) for v in (ld, lg, dr, df)):
+            raise DivergenceError(f"step {self.step}: non-finite loss (loss_d={ld}, loss_g={lg}); "
+                                  f"training stopped, the last good checkpoint in {self.out_dir} is kept")
+        return {"step": self.step, "loss_d": ld, "loss_g": lg, "d_real": dr, "d_fake": df}
+
+    # --- checkpoints ------------------------------------------------------------------------------
+    def state(self):
+        return {
+            "format": "actformer-checkpoint-v1",
+            "config": to_dict(self.cfg),
+            "step": self.step,
+            "wall_time": self.wall_time,
+            "G": self.G.state_dict(),
+            "D": self.D.state_dict(),
+            "G_ema": self.G_ema.state_dict() if self.G_ema is not None else None,
+            "opt_g": self.opt_g.state_dict(),
+            "opt_d": self.opt_d.state_dict(),
+            "rng": {"torch": self.gen.get_state(), "numpy": self.np_rng.bit_generator.state},
+            "dataset": {"path": str(self.dataset.path), "name": self.dataset.name, "sha256": self.dataset.sha256,
+                        "class_names": list(self.dataset.class_names),
+                        "limb_lengths": [float(v) for v in self.dataset.limb_lengths],
+                        "persons": self.dataset.persons, "meta": self.dataset.meta},
+            "hardware": hardware_string(),
+            "history": self.history,
+        }
+
+    def load_state(self, ckpt, source="checkpoint"):
+        def cast(sd, ref):
+            return {k: (v.to(ref[k].dtype) if torch.is_tensor(v) else v) for k, v in sd.items()}
+        self.G.load_state_dict(cast(ckpt["G"], self.G.state_dict()))
+        self.D.load_state_dict(cast(ckpt["D"], self.D.state_dict()))
+        if self.G_ema is not None:
+            if ckpt.get("G_ema") is not None:
+                self.G_ema.load_state_dict(cast(ckpt["G_ema"], self.G_ema.state_dict()))
+            else:
+                self.G_ema.load_state_dict(effective_state(self.G))
+        if ckpt.get("opt_g") is not None:
+            self.opt_g.load_state_dict(ckpt["opt_g"])
+            self.opt_d.load_state_dict(ckpt["opt_d"])
+        elif self.rank == 0:
+            print(f"[train] {source} has no optimiser moments: Adam restarts its running averages", file=sys.stderr)
+        self.step, self.wall_time = int(ckpt["step"]), float(ckpt.get("wall_time", 0.0))
+        self.history = list(ckpt.get("history", []))
+        self.gen.set_state(ckpt["rng"]["torch"])
+        if self.rank == 0 or self.world_size == 1:
+            self.np_rng.bit_generator.state = ckpt["rng"]["numpy"]
+
+    def save(self, path=None):
+        if self.rank != 0:
+            return None
+        path = Path(path or self.out_dir / "last.pt")
+        atomic_save(self.state(), path)
+        return path
+
+    def write_log_and_plot(self):
+        if self.rank != 0 or not self.history:
+            return
+        log = self.out_dir / "log.csv"
+        tmp = log.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(self.history[0]))
+            w.writeheader()
+            w.writerows(self.history)
+        os.replace(tmp, log)
+        plot_losses(self.history, self.out_dir / "loss.png", title=f"{self.cfg.name}: GAN losses")
+
+
+def snapshot(ckpt, with_moments=False):
+    """Compact resumable snapshot: G, D, EMA weights in fp16, step, RNG state (optimiser optional)."""
+    half = lambda sd: None if sd is None else {k: (v.half() if v.is_floating_point() else v) for k, v in sd.items()}
+    out = {k: ckpt[k] for k in ("format", "config", "step", "wall_time", "rng", "dataset", "hardware", "history")}
+    out.update(format="actformer-snapshot-v1", G=half(ckpt["G"]), D=half(ckpt["D"]), G_ema=half(ckpt["G_ema"]))
+    out["opt_g"] = ckpt["opt_g"] if with_moments else None
+    out["opt_d"] = ckpt["opt_d"] if with_moments else None
+    return out
+
+
+def plot_losses(history, path, title="losses"):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    steps = [h["step"] for h in history]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    def smooth(v, k=max(1, len(history) // 50)):
+        v = np.asarray(v, dtype=np.float64)
+        return np.convolve(v, np.ones(k) / k, mode="valid") if len(v) > k else v
+    for key in ("loss_d", "loss_g"):
+        v = [h[key] for h in history]
+        axes[0].plot(steps[len(steps) - len(smooth(v)):], smooth(v), label=key)
+    for key in ("d_real", "d_fake"):
+        v = [h[key] for h in history]
+        axes[1].plot(steps[len(steps) - len(smooth(v)):], smooth(v), label=key)
+    axes[0].set_title("hinge losses"), axes[1].set_title("mean D logits")
+    for ax in axes:
+        ax.set_xlabel("generator step"), ax.legend(), ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    tmp = Path(path).with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def total_cycles(cfg: Config, feeder):
+    """Cycles for `epochs` passes over the training windows (an epoch = num_windows real samples
+    seen by the discriminator)."""
+    per_epoch = max(1, math.ceil(feeder.num_windows / (cfg.train.batch_size * cfg.train.d_steps)))
+    return cfg.train.epochs * per_epoch
+
+
+# ---------------------------------------------------------------------------------------------
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description="Train ActFormer (GAN).")
+    ap.add_argument("--config", required=True, help="packaged config name (cmu_2p, bandai_1p, ntu120_2p, ...) or YAML path")
+    ap.add_argument("--data", help="dataset .npz (default: the config's data entry)")
+    ap.add_argument("--resume", nargs="?", const="auto", help="resume from CKPT, or from OUT/last.pt when no path is given")
+    ap.add_argument("--steps", type=int, help="train until this many generator steps in total (default: from epochs)")
+    ap.add_argument("--out", help=f"run folder (default {RUNS_DIR}/<config name>)")
+    ap.add_argument("--bf16", dest="bf16", action="store_true", default=None, help="bf16 autocast (CPU AMX / CUDA)")
+    ap.add_argument("--no-bf16", dest="bf16", action="store_false")
+    ap.add_argument("--threads", type=int, help="torch intra-op threads")
+    ap.add_argument("--checkpoint-every", type=int)
+    ap.add_argument("--batch-size", type=int)
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
+    ap.add_argument("--no-progress", action="store_true")
+    return ap.parse_args(argv)
+
+
+def resolve_data_path(cfg, data_arg):
+    path = Path(data_arg or cfg.data)
+    if not data_arg and not path.is_absolute():
+        path = REPO_ROOT / path
+    if not path.exists():
+        raise FileNotFoundError(f"dataset {path} not found (config {cfg.name}: data={cfg.data!r}); "
+                                f"build it with: python -m actformer.data build NAME --out {path}")
+    return path
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    world_size = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
+    if world_size > 1:
+        import torch.distributed as dist
+        backend = "nccl" if device == "cuda" else "gloo"
+        dist.init_process_group(backend)
+        if device == "cuda":
+            local = int(os.environ.get("LOCAL_RANK", "0"))
+            torch.cuda.set_device(local)
+            device = f"cuda:{local}"
+
+    resume_ckpt = None
+    out_dir = Path(args.out) if args.out else None
+    if args.resume and args.resume != "auto":
+        resume_ckpt = load_checkpoint(args.resume)
+        cfg = from_dict(resume_ckpt["config"], where=f"{args.resume}: config")
+    else:
+        cfg = load_config(args.config)
+    for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
+                       ("batch_size", args.batch_size), ("seed", args.seed)):
+        if value is not None:
+            setattr(cfg.train, key, value)
+    out_dir = out_dir or RUNS_DIR / cfg.name
+    if args.resume == "auto":
+        last = out_dir / "last.pt"
+        if last.exists():
+            resume_ckpt = load_checkpoint(last)
+            cfg = from_dict(resume_ckpt["config"], where=f"{last}: config")
+        elif rank == 0:
+            print(f"[train] --resume: no {last} yet, starting fresh", file=sys.stderr)
+    if cfg.train.threads:
+        torch.set_num_threads(cfg.train.threads)
+
+    from .data.dataset import load_dataset
+    data_path = resolve_data_path(cfg, args.data or (resume_ckpt or {}).get("dataset", {}).get("path"))
+    dataset = load_dataset(data_path)
+    if resume_ckpt is not None and resume_ckpt["dataset"]["sha256"] != dataset.sha256 and rank == 0:
+        print(f"[train] warning: dataset {data_path} differs from the one the checkpoint was trained on", file=sys.stderr)
+    trainer = Trainer(cfg, dataset, out_dir, rank, world_size, device)
+    if resume_ckpt is not None:
+        trainer.load_state(resume_ckpt, source=args.resume)
+    target = args.steps or total_cycles(cfg, trainer.feeder)
+    if rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=1))
+        print(f"[train] {cfg.name}: {Path(dataset.path).name} ({trainer.feeder.num_windows} windows), step {trainer.step} -> {target}, "
+              f"bf16={cfg.train.bf16}, world={world_size}, out={out_dir}", file=sys.stderr)
+
+    stop = {"flag": False}
+    def on_signal(signum, frame):
+        stop["flag"] = True
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    try:
+        from tqdm import tqdm
+        bar = tqdm(total=target, initial=trainer.step, disable=args.no_progress or rank != 0, dynamic_ncols=True, unit="step")
+    except ImportError:  # pragma: no cover
+        bar = None
+    t_last = time.time()
+    try:
+        while trainer.step < target and not stop["flag"]:
+            stats = trainer.cycle()
+            now = time.time()
+            trainer.wall_time += now - t_last
+            stats["wall_time"] = round(trainer.wall_time, 2)
+            stats["samples_per_s"] = round(cfg.train.batch_size * world_size * (cfg.train.d_steps + 1) / max(now - t_last, 1e-9), 1)
+            t_last = now
+            trainer.history.append(stats)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(d=f"{stats['loss_d']:.3f}", g=f"{stats['loss_g']:.3f}", sps=stats["samples_per_s"])
+            if trainer.step % cfg.train.checkpoint_every == 0:
+                trainer.save()
+                trainer.write_log_and_plot()
+    except DivergenceError as e:
+        print(f"[train] {e}", file=sys.stderr)
+        trainer.write_log_and_plot()
+        return 3
+    finally:
+        if bar is not None:
+            bar.close()
+    path = trainer.save()
+    trainer.write_log_and_plot()
+    if rank == 0:
+        why = "stopped by signal" if stop["flag"] else "done"
+        print(f"[train] {why} at step {trainer.step}; checkpoint {path}", file=sys.stderr)
+    if world_size > 1:
+        import torch.distributed as dist
+        dist.destroy_process_group()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,522 @@
+/**
+ * three.js view of generated motion: one solid, lit figure per person (spheres for joints,
+ * cylinders for limbs — together they read as capsules), shadows on a ground grid, OrbitControls,
+ * a camera that frames every figure. Figures of a batch (variations) stand side by side.
+ *
+ * All meshes are two InstancedMeshes (joints, limbs) grown only when the figure count grows; the
+ * per-frame update writes instance matrices from preallocated scratch objects (no allocation).
+ */
+import * as THREE from 'three';
+import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
+import { jointOffset, type Motion, type Skeleton } from './skeleton';
+
+/** Distinct person colours (colour-blind friendly order): blue, orange, green, purple, yellow. */
+export const PERSON_COLOURS = ['#3d8bfd', '#ff8c42', '#2fbf71', '#b07cff', '#f2c230'];
+
+export interface RendererOptions {
+  /** Element receiving seed labels for variations (absolutely positioned children). */
+  labelLayer?: HTMLElement;
+  colours?: string[];
+  /** Draw shadows (default true). */
+  shadows?: boolean;
+}
+
+export class WebGLUnavailableError extends Error {
+  constructor(message: string) {
+    super(message);
+    this.name = 'WebGLUnavailableError';
+  }
+}
+
+/** True when the browser can give a WebGL2 context (three.js needs WebGL2). */
+export function webglAvailable(): boolean {
+  try {
+    const c = document.createElement('canvas');
+    return !!c.getContext('webgl2');
+  } catch {
+    return false;
+  }
+}
+
+interface Layout {
+  /** Per sample: x/z shift so each sample's mean root sits in its slot. */
+  shift: Float32Array; // [B, 3]
+  spacing: number;
+}
+
+const UP = new THREE.Vector3(0, 1, 0);
+
+export class MotionRenderer {
+  readonly renderer: THREE.WebGLRenderer;
+  readonly scene = new THREE.Scene();
+  readonly camera: THREE.PerspectiveCamera;
+  readonly controls: OrbitControls;
+  private sun: THREE.DirectionalLight;
+  private joints: THREE.InstancedMesh;
+  private limbs: THREE.InstancedMesh;
+  private capacityFigures = 0;
+  private motion: Motion | null = null;
+  private skeleton: Skeleton | null = null;
+  private layout: Layout = { shift: new Float32Array(3), spacing: 2 };
+  private jointRadius = new Float32Array(0);
+  private limbRadius = new Float32Array(0);
+  /** Interpolated positions of the current frame [B, P, J, 3], render space. */
+  private pose = new Float32Array(0);
+  private colours: THREE.Color[];
+  private labels: HTMLElement[] = [];
+  private labelLayer?: HTMLElement;
+  private labelTexts: string[] = [];
+  private highlighted = -1;
+  private framePosition = 0;
+  private resizeObserver?: ResizeObserver;
+  private needsLabelUpdate = true;
+  private boundsCenter = new THREE.Vector3();
+  private boundsRadius = 1;
+  // scratch (no per-frame allocation)
+  private m4 = new THREE.Matrix4();
+  private v0 = new THREE.Vector3();
+  private v1 = new THREE.Vector3();
+  private dir = new THREE.Vector3();
+  private q = new THREE.Quaternion();
+  private s = new THREE.Vector3();
+  private tmpColour = new THREE.Color();
+
+  constructor(readonly canvas: HTMLCanvasElement, opts: RendererOptions = {}) {
+    let renderer: THREE.WebGLRenderer;
+    try {
+      renderer = new THREE.WebGLRenderer({ canvas, antialias: true, powerPreference: 'high-performance' });
+    } catch (e) {
+      throw new WebGLUnavailableError(`WebGL2 is not available in this browser (${e instanceof Error ? e.message : e}).`);
+    }
+    this.renderer = renderer;
+    renderer.setPixelRatio(Math.min(globalThis.devicePixelRatio || 1, 2));
+    renderer.outputColorSpace = THREE.SRGBColorSpace;
+    renderer.toneMapping = THREE.ACESFilmicToneMapping;
+    renderer.toneMappingExposure = 1.05;
+    renderer.shadowMap.enabled = opts.shadows ?? true;
+    renderer.shadowMap.type = THREE.PCFShadowMap;
+    this.colours = (opts.colours ?? PERSON_COLOURS).map((c) => new THREE.Color(c));
+    this.labelLayer = opts.labelLayer;
+
+    const bg = new THREE.Color('#1b2130');
+    this.scene.background = bg;
+    this.scene.fog = new THREE.Fog(bg, 14, 40);
+
+    this.camera = new THREE.PerspectiveCamera(40, 1, 0.05, 200);
+    this.camera.position.set(2.5, 1.8, 4.5);
+    this.controls = new OrbitControls(this.camera, canvas);
+    this.controls.enableDamping = true;
+    this.controls.dampingFactor = 0.12;
+    this.controls.maxPolarAngle = Math.PI * 0.495;
+    this.controls.minDistance = 0.5;
+    this.controls.maxDistance = 40;
+    this.controls.target.set(0, 0.9, 0);
+    this.controls.addEventListener('change', () => { this.needsLabelUpdate = true; });
+
+    // Lights: sky/ground fill + a warm key light casting shadows + a cool rim light.
+    this.scene.add(new THREE.HemisphereLight('#dfe9ff', '#3a3228', 1.1));
+    const sun = new THREE.DirectionalLight('#fff3e0', 2.6);
+    sun.position.set(3, 6, 4);
+    sun.castShadow = true;
+    sun.shadow.mapSize.set(2048, 2048);
+    sun.shadow.bias = -0.0004;
+    sun.shadow.normalBias = 0.02;
+    this.sun = sun;
+    this.scene.add(sun, sun.target);
+    const rim = new THREE.DirectionalLight('#9ec5ff', 0.8);
+    rim.position.set(-4, 3, -5);
+    this.scene.add(rim);
+
+    // Ground: matte floor receiving shadows, 1 m grid with 0.25 m sub-grid.
+    const floor = new THREE.Mesh(
+      new THREE.CircleGeometry(40, 64).rotateX(-Math.PI / 2),
+      new THREE.MeshStandardMaterial({ color: '#2a3142', roughness: 0.95, metalness: 0 }),
+    );
+    floor.receiveShadow = true;
+    floor.name = 'floor';
+    this.scene.add(floor);
+    const fine = new THREE.GridHelper(40, 160, '#39425a', '#323a4f');
+    fine.position.y = 0.001;
+    const coarse = new THREE.GridHelper(40, 40, '#5d6b8f', '#4a5572');
+    coarse.position.y = 0.002;
+    for (const g of [fine, coarse]) {
+      const mat = g.material as THREE.Material;
+      mat.transparent = true;
+      mat.opacity = g === fine ? 0.5 : 0.9;
+      mat.depthWrite = false;
+      this.scene.add(g);
+    }
+
+    const jointGeo = new THREE.SphereGeometry(1, 20, 14);
+    const limbGeo = new THREE.CylinderGeometry(1, 1, 1, 16, 1, false).translate(0, 0.5, 0);
+    const mat = new THREE.MeshStandardMaterial({ color: '#ffffff', roughness: 0.45, metalness: 0.05 });
+    this.joints = new THREE.InstancedMesh(jointGeo, mat, 1);
+    this.limbs = new THREE.InstancedMesh(limbGeo, mat, 1);
+    for (const m of [this.joints, this.limbs]) {
+      m.castShadow = true;
+      m.receiveShadow = true;
+      m.count = 0;
+      m.frustumCulled = false;
+      m.instanceMatrix.setUsage(THREE.DynamicDrawUsage);
+      this.scene.add(m);
+    }
+
+    if (typeof ResizeObserver !== 'undefined') {
+      this.resizeObserver = new ResizeObserver(() => this.resize());
+      this.resizeObserver.observe(canvas.parentElement ?? canvas);
+    }
+    this.resize();
+  }
+
+  /** Number of figures (samples × persons) shown. */
+  get figureCount(): number {
+    return this.motion ? this.motion.batch * this.motion.persons : 0;
+  }
+
+  /**
+   * Show a new motion. `labels` (one per sample) are drawn above each sample when given.
+   * The camera reframes when `frame` is true (e.g. a new model or a new number of samples).
+   */
+  setMotion(motion: Motion, skeleton: Skeleton, opts: { labels?: string[]; frame?: boolean } = {}): void {
+    const figures = motion.batch * motion.persons;
+    const J = motion.numJoints;
+    const layoutChanged = !this.motion || this.motion.batch !== motion.batch || this.motion.persons !== motion.persons || this.skeleton !== skeleton;
+    this.motion = motion;
+    this.skeleton = skeleton;
+    this.ensureCapacity(figures, J, skeleton.edges.length);
+    this.computeRadii(skeleton);
+    this.layout = this.computeLayout(motion);
+    this.pose = this.pose.length === figures * J * 3 ? this.pose : new Float32Array(figures * J * 3);
+    this.joints.count = figures * J;
+    this.limbs.count = figures * skeleton.edges.length;
+    this.applyColours();
+    this.setLabels(opts.labels ?? []);
+    this.computeBounds();
+    if (opts.frame || layoutChanged) this.frameCamera();
+    this.setFrame(this.framePosition);
+  }
+
+  /** Highlight one sample of a batch (others are drawn paler); -1 for none. */
+  setHighlight(sample: number): void {
+    this.highlighted = sample;
+    this.applyColours();
+    this.labels.forEach((l, i) => l.classList.toggle('active', i === sample));
+  }
+
+  /** Pose all figures at a fractional frame (linear interpolation between neighbouring frames). */
+  setFrame(position: number): void {
+    this.framePosition = position;
+    const m = this.motion;
+    const sk = this.skeleton;
+    if (!m || !sk) return;
+    const T = m.frames;
+    const J = m.numJoints;
+    let f0 = Math.floor(position);
+    let w = position - f0;
+    if (f0 >= T - 1) { f0 = T - 1; w = 0; }
+    if (f0 < 0) { f0 = 0; w = 0; }
+    const f1 = Math.min(T - 1, f0 + 1);
+    const pose = this.pose;
+    const src = m.joints;
+    const shift = this.layout.shift;
+    for (let b = 0; b < m.batch; b++) {
+      const sx = shift[b * 3], sz = shift[b * 3 + 2];
+      for (let p = 0; p < m.persons; p++) {
+        const o0 = jointOffset(m, b, p, f0, 0);
+        const o1 = jointOffset(m, b, p, f1, 0);
+        const dst = (b * m.persons + p) * J * 3;
+        for (let k = 0; k < J * 3; k += 3) {
+          pose[dst + k] = src[o0 + k] + (src[o1 + k] - src[o0 + k]) * w + sx;
+          pose[dst + k + 1] = src[o0 + k + 1] + (src[o1 + k + 1] - src[o0 + k + 1]) * w;
+          pose[dst + k + 2] = src[o0 + k + 2] + (src[o1 + k + 2] - src[o0 + k + 2]) * w + sz;
+        }
+      }
+    }
+    const figures = m.batch * m.persons;
+    const edges = sk.edges;
+    const q = this.q;
+    for (let fig = 0; fig < figures; fig++) {
+      const base = fig * J * 3;
+      for (let j = 0; j < J; j++) {
+        const r = this.jointRadius[j];
+        this.v0.set(pose[base + j * 3], pose[base + j * 3 + 1], pose[base + j * 3 + 2]);
+        this.s.set(r, r, r);
+        q.identity();
+        this.m4.compose(this.v0, q, this.s);
+        this.joints.setMatrixAt(fig * J + j, this.m4);
+      }
+      for (let e = 0; e < edges.length; e++) {
+        const [a, c] = edges[e];
+        this.v0.set(pose[base + a * 3], pose[base + a * 3 + 1], pose[base + a * 3 + 2]);
+        this.v1.set(pose[base + c * 3], pose[base + c * 3 + 1], pose[base + c * 3 + 2]);
+        this.dir.subVectors(this.v1, this.v0);
+        const len = this.dir.length();
+        if (len > 1e-6) q.setFromUnitVectors(UP, this.dir.multiplyScalar(1 / len));
+        else q.identity();
+        const r = this.limbRadius[c];
+        this.s.set(r, len, r);
+        this.m4.compose(this.v0, q, this.s);
+        this.limbs.setMatrixAt(fig * edges.length + e, this.m4);
+      }
+    }
+    this.joints.instanceMatrix.needsUpdate = true;
+    this.limbs.instanceMatrix.needsUpdate = true;
+  }
+
+  /** Point the camera so every figure, over every frame, is in view (front three-quarter view). */
+  frameCamera(): void {
+    const m = this.motion;
+    if (!m) return;
+    const center = this.boundsCenter;
+    const radius = Math.max(0.8, this.boundsRadius);
+    const forward = this.facing(m);
+    // Three-quarter view: rotate the facing direction 28° about Y, look slightly down.
+    forward.applyAxisAngle(UP, 0.49);
+    const fov = THREE.MathUtils.degToRad(this.camera.fov);
+    const aspect = Math.max(0.3, this.camera.aspect);
+    const fit = Math.min(fov / 2, Math.atan(Math.tan(fov / 2) * aspect));
+    const dist = (radius / Math.sin(fit)) * 1.02;
+    const elev = 0.3;
+    this.controls.target.copy(center);
+    this.camera.position.set(
+      center.x + forward.x * dist * Math.cos(elev),
+      center.y + dist * Math.sin(elev),
+      center.z + forward.z * dist * Math.cos(elev),
+    );
+    this.camera.near = Math.max(0.02, dist / 100);
+    this.camera.far = dist * 20 + 50;
+    this.camera.updateProjectionMatrix();
+    this.controls.update();
+    // Shadow camera covers the figures.
+    const sh = this.sun.shadow.camera;
+    const ext = radius * 1.6 + 0.5;
+    sh.left = -ext; sh.right = ext; sh.top = ext; sh.bottom = -ext;
+    sh.near = 0.1; sh.far = 30;
+    sh.updateProjectionMatrix();
+    this.sun.target.position.copy(center).setY(0);
+    this.sun.position.set(center.x + 3, 7, center.z + 4);
+    this.needsLabelUpdate = true;
+  }
+
+  /** Render one frame (call from the animation loop). */
+  render(): void {
+    this.controls.update();
+    this.renderer.render(this.scene, this.camera);
+    if (this.needsLabelUpdate) this.updateLabels();
+  }
+
+  resize(): void {
+    const el = this.canvas.parentElement ?? this.canvas;
+    const w = Math.max(1, el.clientWidth);
+    const h = Math.max(1, el.clientHeight);
+    this.renderer.setSize(w, h, false);
+    this.camera.aspect = w / h;
+    this.camera.updateProjectionMatrix();
+    this.needsLabelUpdate = true;
+  }
+
+  dispose(): void {
+    this.resizeObserver?.disconnect();
+    this.controls.dispose();
+    this.joints.geometry.dispose();
+    this.limbs.geometry.dispose();
+    (this.joints.material as THREE.Material).dispose();
+    this.labels.forEach((l) => l.remove());
+    this.renderer.dispose();
+  }
+
+  // ---------------------------------------------------------------------------------------------
+
+  private ensureCapacity(figures: number, J: number, E: number): void {
+    if (figures <= this.capacityFigures && this.joints.instanceMatrix.count >= figures * J && this.limbs.instanceMatrix.count >= figures * E) return;
+    const cap = Math.max(figures, this.capacityFigures * 2, 2);
+    for (const which of ['joints', 'limbs'] as const) {
+      const old = this[which];
+      const n = cap * (which === 'joints' ? J : E);
+      const mesh = new THREE.InstancedMesh(old.geometry, old.material, n);
+      mesh.castShadow = true;
+      mesh.receiveShadow = true;
+      mesh.frustumCulled = false;
+      mesh.instanceMatrix.setUsage(THREE.DynamicDrawUsage);
+      mesh.setColorAt(0, new THREE.Color(1, 1, 1));
+      this.scene.remove(old);
+      old.dispose();
+      this.scene.add(mesh);
+      this[which] = mesh;
+    }
+    this.capacityFigures = cap;
+  }
+
+  private computeRadii(sk: Skeleton): void {
+    const J = sk.names.length;
+    if (this.jointRadius.length !== J) {
+      this.jointRadius = new Float32Array(J);
+      this.limbRadius = new Float32Array(J);
+    }
+    sk.names.forEach((name, j) => {
+      const n = name.toLowerCase();
+      let jr = 0.042, lr = 0.032;
+      if (n === 'head') { jr = 0.105; lr = 0.045; }
+      else if (/neck/.test(n)) { jr = 0.045; lr = 0.045; }
+      else if (/spine/.test(n)) { jr = 0.06; lr = 0.058; }
+      else if (/hip/.test(n)) { jr = 0.055; lr = 0.05; }
+      else if (/tip|thumb/.test(n)) { jr = 0.014; lr = 0.012; }
+      else if (/hand/.test(n)) { jr = 0.03; lr = 0.022; }
+      else if (/wrist/.test(n)) { jr = 0.03; lr = 0.026; }
+      else if (/foot/.test(n)) { jr = 0.035; lr = 0.03; }
+      else if (/ankle/.test(n)) { jr = 0.038; lr = 0.033; }
+      else if (/knee/.test(n)) { jr = 0.048; lr = 0.045; }
+      else if (/shoulder/.test(n)) { jr = 0.05; lr = 0.04; }
+      else if (/elbow/.test(n)) { jr = 0.04; lr = 0.035; }
+      this.jointRadius[j] = jr;
+      this.limbRadius[j] = lr;
+    });
+  }
+
+  private computeLayout(m: Motion): Layout {
+    const shift = new Float32Array(m.batch * 3);
+    let width = 0.8;
+    const centres: [number, number][] = [];
+    for (let b = 0; b < m.batch; b++) {
+      let sx = 0, sz = 0, n = 0, minX = Infinity, maxX = -Infinity;
+      for (let p = 0; p < m.persons; p++) {
+        for (let t = 0; t < m.frames; t++) {
+          const o = jointOffset(m, b, p, t, 0);
+          sx += m.joints[o]; sz += m.joints[o + 2]; n++;
+          for (let j = 0; j < m.numJoints; j++) {
+            const x = m.joints[o + j * 3];
+            if (x < minX) minX = x;
+            if (x > maxX) maxX = x;
+          }
+        }
+      }
+      centres.push([sx / n, sz / n]);
+      width = Math.max(width, maxX - minX);
+    }
+    const spacing = width + 0.6;
+    for (let b = 0; b < m.batch; b++) {
+      shift[b * 3] = (b - (m.batch - 1) / 2) * spacing - centres[b][0];
+      shift[b * 3 + 2] = -centres[b][1];
+    }
+    return { shift, spacing };
+  }
+
+  private computeBounds(): void {
+    const m = this.motion!;
+    const box = new THREE.Box3();
+    const shift = this.layout.shift;
+    for (let b = 0; b < m.batch; b++) {
+      for (let p = 0; p < m.persons; p++) {
+        for (let t = 0; t < m.frames; t++) {
+          for (let j = 0; j < m.numJoints; j++) {
+            const o = jointOffset(m, b, p, t, j);
+            this.v0.set(m.joints[o] + shift[b * 3], m.joints[o + 1], m.joints[o + 2] + shift[b * 3 + 2]);
+            box.expandByPoint(this.v0);
+          }
+        }
+      }
+    }
+    box.min.y = Math.min(box.min.y, 0);
+    box.getCenter(this.boundsCenter);
+    this.boundsRadius = box.getSize(this.v1).length() / 2;
+  }
+
+  /** Mean facing direction (horizontal) of everyone in sample 0, from hips and shoulders. */
+  private facing(m: Motion): THREE.Vector3 {
+    const names = this.skeleton!.names.map((n) => n.toLowerCase());
+    const idx = (n: string) => names.indexOf(n);
+    const pairs = [[idx('hipleft'), idx('hipright')], [idx('shoulderleft'), idx('shoulderright')]].filter(([a, b]) => a >= 0 && b >= 0);
+    const f = new THREE.Vector3();
+    const left = new THREE.Vector3();
+    for (let p = 0; p < m.persons; p++) {
+      for (let t = 0; t < m.frames; t += 5) {
+        left.set(0, 0, 0);
+        for (const [a, b] of pairs) {
+          const oa = jointOffset(m, 0, p, t, a), ob = jointOffset(m, 0, p, t, b);
+          left.x += m.joints[oa] - m.joints[ob];
+          left.z += m.joints[oa + 2] - m.joints[ob + 2];
+        }
+        // forward = left × up
+        f.x += -left.z; f.z += left.x;
+      }
+    }
+    f.y = 0;
+    if (f.length() < 1e-3 * m.frames || m.persons > 1) {
+      // People facing each other cancel out: look across the line joining them instead.
+      if (m.persons > 1) {
+        const a = jointOffset(m, 0, 0, 0, 0), b = jointOffset(m, 0, m.persons - 1, 0, 0);
+        const dx = m.joints[b] - m.joints[a], dz = m.joints[b + 2] - m.joints[a + 2];
+        if (Math.hypot(dx, dz) > 0.2) {
+          const perp = new THREE.Vector3(-dz, 0, dx).normalize();
+          if (f.length() > 1e-6 && perp.dot(f) < 0) perp.negate();
+          else if (f.length() <= 1e-6 && perp.z < 0) perp.negate();
+          return perp;
+        }
+      }
+      if (f.length() < 1e-6) return new THREE.Vector3(0, 0, 1);
+    }
+    return f.normalize();
+  }
+
+  private applyColours(): void {
+    const m = this.motion, sk = this.skeleton;
+    if (!m || !sk) return;
+    const J = m.numJoints, E = sk.edges.length;
+    const c = this.tmpColour;
+    for (let b = 0; b < m.batch; b++) {
+      const dim = this.highlighted >= 0 && m.batch > 1 && b !== this.highlighted;
+      for (let p = 0; p < m.persons; p++) {
+        const fig = b * m.persons + p;
+        const base = this.colours[p % this.colours.length];
+        const tone = (side: string, jointish: boolean) => {
+          c.copy(base);
+          // Left side lighter, right side darker: the figure's handedness reads at a glance.
+          if (side === 'left') c.offsetHSL(0, 0, 0.1);
+          else if (side === 'right') c.offsetHSL(0, -0.05, -0.1);
+          if (jointish) c.offsetHSL(0, -0.05, 0.06);
+          if (dim) c.lerp(this.tmpGrey, 0.55);
+          return c;
+        };
+        for (let j = 0; j < J; j++) this.joints.setColorAt(fig * J + j, tone(sk.side[j], true));
+        for (let e = 0; e < E; e++) this.limbs.setColorAt(fig * E + e, tone(sk.side[sk.edges[e][1]], false));
+      }
+    }
+    if (this.joints.instanceColor) this.joints.instanceColor.needsUpdate = true;
+    if (this.limbs.instanceColor) this.limbs.instanceColor.needsUpdate = true;
+  }
+  private tmpGrey = new THREE.Color('#8a93a6');
+
+  private setLabels(texts: string[]): void {
+    if (!this.labelLayer) return;
+    const same = texts.length === this.labelTexts.length && texts.every((t, i) => t === this.labelTexts[i]);
+    if (!same) {
+      this.labels.forEach((l) => l.remove());
+      this.labels = texts.map((t, i) => {
+        const el = document.createElement('div');
+        el.className = 'figure-label';
+        el.textContent = t;
+        el.dataset.sample = String(i);
+        el.classList.toggle('active', i === this.highlighted);
+        this.labelLayer!.appendChild(el);
+        return el;
+      });
+      this.labelTexts = texts;
+    }
+    this.needsLabelUpdate = true;
+  }
+
+  private updateLabels(): void {
+    this.needsLabelUpdate = false;
+    const m = this.motion;
+    if (!m || !this.labels.length) return;
+    const w = this.canvas.clientWidth, h = this.canvas.clientHeight;
+    const top = this.boundsCenter.y + this.boundsRadius * 0.5;
+    this.labels.forEach((el, b) => {
+      const x = (b - (m.batch - 1) / 2) * this.layout.spacing;
+      this.v0.set(x, Math.max(top, 2.0), this.boundsCenter.z).project(this.camera);
+      const visible = this.v0.z < 1;
+      el.style.display = visible ? '' : 'none';
+      el.style.transform = `translate(-50%, -100%) translate(${((this.v0.x + 1) / 2) * w}px, ${((1 - this.v0.y) / 2) * h}px)`;
+    });
+  }
+}

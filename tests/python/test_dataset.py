@@ -1,0 +1,190 @@
+"""Dataset files (deterministic, atomic), canonical form, the real builds and the feeder."""
+import hashlib
+import importlib.util
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from actformer.data.bvh import BVHError
+from actformer.data.dataset import build, build_from_bvh, default_src, load_dataset
+from actformer.data.feeder import Feeder
+from actformer.skeleton import fk, limb_lengths, to_canonical
+
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[2]
+
+# BVH writing helpers live in test_bvh.py; load them by path so any pytest import mode works.
+_spec = importlib.util.spec_from_file_location("_bvh_helpers", Path(__file__).with_name("test_bvh.py"))
+H = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(H)
+
+
+def _write(path, frames, seed, root=(0.0, 0.0, 0.0)):
+    spec = H._bandai_like()
+    path.write_text(H.write_bvh(spec, H.bandai_motion(spec, frames, seed, root)))
+    return path.name
+
+
+def tiny(tmp_path, out="tiny.npz", persons=1, labels=(0, 0, 1, -1), frames=(90, 70, 130, 20)):
+    """A small dataset from BVH files this test writes (Bandai convention, 30 fps)."""
+    src = tmp_path / "src"
+    src.mkdir(exist_ok=True)
+    jobs = []
+    for k, (lab, n) in enumerate(zip(labels, frames)):
+        rels = [_write(src / f"t{k}_p{p}.bvh", n, seed=10 * k + p, root=(120.0 * p, 0.0, 60.0 * p))
+                for p in range(persons)]
+        jobs.append((f"take{k}", lab, "extra" if lab < 0 else ("test" if k == 1 else "train"), rels, f"toy {k}"))
+    ncls = max(labels) + 1
+    return build_from_bvh(tmp_path / out, "tiny", persons, [(f"c{i}", f"class {i}") for i in range(ncls)],
+                          jobs, src, split_rule="take1 -> test", licence="test", attribution="test")
+
+
+def test_build_is_deterministic_and_loads(tmp_path):
+    a = tiny(tmp_path, "a.npz")
+    b = tiny(tmp_path, "b.npz")
+    assert a.read_bytes() == b.read_bytes()
+    ds = load_dataset(a)
+    assert ds.sha256 == hashlib.sha256(a.read_bytes()).hexdigest()
+    assert ds.persons == 1 and ds.class_names == ["c0", "c1"] and ds.fps == 30
+    assert ds.limb_lengths.dtype == np.float32 and ds.limb_lengths.shape == (25,) and ds.limb_lengths[0] == 0
+    assert [t.name for t in ds.takes] == ["take0", "take1", "take2", "take3"]
+    assert [t.split for t in ds.takes] == ["train", "test", "train", "extra"]
+    t = ds.takes[0]
+    assert t.motion.shape == (1, 90, 25, 3) and t.motion.dtype == np.float32 and t.label == 0
+    assert ds.meta["extra_takes"][0]["name"] == "take3"
+    assert {"path", "sha256"} <= set(ds.meta["sources"][0])
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+
+
+def test_canonical_form(tmp_path):
+    ds = load_dataset(tiny(tmp_path))
+    for t in ds.takes:
+        norms = np.linalg.norm(t.motion[..., 1:, :], axis=-1)
+        np.testing.assert_allclose(norms, 1, atol=1e-6)  # unit limb vectors
+        roots = t.motion[..., 0, :]
+        np.testing.assert_allclose(roots[..., [0, 2]].mean(axis=(0, 1)), 0, atol=1e-5)  # centred in x, z
+        j = ds.joints(t)
+        # a rigid source skeleton: bone lengths constant over time, and FK/canonical round trip
+        assert limb_lengths(j).std(axis=1).max() < 1e-5
+        np.testing.assert_allclose(to_canonical(j), t.motion, atol=1e-5)
+        np.testing.assert_allclose(fk(to_canonical(j), ds.limb_lengths), j, atol=1e-5)
+        feet = j[..., [14, 15, 18, 19], 1].min(axis=-1)
+        assert abs(np.percentile(feet, 5)) < 1e-4  # feet on the floor
+
+
+def test_two_persons_keep_relative_placement(tmp_path):
+    ds = load_dataset(tiny(tmp_path, persons=2, labels=(0, 0), frames=(64, 61)))
+    for t in ds.takes:
+        j = ds.joints(t)
+        gap = j[1, :, 0] - j[0, :, 0]  # person B was placed +1.2 m in x and +0.6 m in z in the files
+        assert np.abs(gap[:, [0, 2]] - [1.2, 0.6]).max() < 0.05
+        np.testing.assert_allclose(gap[:, 1], 0, atol=0.05)
+
+
+def test_failed_build_leaves_nothing(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "bad.bvh").write_text("HIERARCHY\nROOT x\n{\n")
+    out = tmp_path / "out.npz"
+    with pytest.raises(BVHError):
+        build_from_bvh(out, "bad", 1, [("a", "a")], [("t", 0, "train", ["bad.bvh"], "")], src)
+    assert os.listdir(tmp_path) == ["src"]
+
+
+def test_feeder(tmp_path):
+    ds = load_dataset(tiny(tmp_path, labels=(0, 0, 1, -1, 1, 1), frames=(90, 70, 130, 200, 300, 61)))
+    f = Feeder(ds, "train", frames=60, seed=3)
+    assert [t.name for t in f.takes] == ["take0", "take2", "take4", "take5"]  # no test/extra/short takes
+    assert f.num_windows == 1 + 2 + 5 + 1 == len(f)
+    x, y = f.sample_batch(16, 7)
+    assert x.shape == (16, 3, 25, 60) and x.dtype == torch.float32 and y.dtype == torch.int64
+    x2, y2 = f.sample_batch(16, np.random.default_rng(7))
+    assert torch.equal(x, x2) and torch.equal(y, y2)
+    g = torch.Generator().manual_seed(1)
+    xa, _ = f.sample_batch(4, g)
+    xb, _ = f.sample_batch(4, torch.Generator().manual_seed(1))
+    assert torch.equal(xa, xb)
+    assert torch.equal(Feeder(ds, seed=5).sample_batch(8)[0], Feeder(ds, seed=5).sample_batch(8)[0])
+    # crops are re-centred in x and z; channels are (person, xyz) and limbs are unit vectors
+    np.testing.assert_allclose(x[:, [0, 2], 0, :].mean(-1), 0, atol=1e-5)
+    np.testing.assert_allclose(x[:, :, 1:, :].norm(dim=1), 1, atol=1e-5)
+    # class balance: class 0 has 1/8 of the start frames, balanced sampling evens it out
+    yb = Feeder(ds, class_balanced=True).sample_batch(2000, 0)[1]
+    yu = Feeder(ds, class_balanced=False).sample_batch(2000, 0)[1]
+    assert abs((yb == 0).float().mean() - 0.5) < 0.05
+    assert (yu == 0).float().mean() < 0.2
+    assert sum(1 for _ in f.epoch(4)) == 3
+    with pytest.raises(ValueError):
+        Feeder(ds, "test", frames=90)
+
+
+def test_feeder_two_persons_one_class(tmp_path):
+    ds = load_dataset(tiny(tmp_path, persons=2, labels=(0, 0), frames=(64, 61)))
+    assert ds.num_classes == 1
+    f = Feeder(ds, "train")
+    x, y = f.sample_batch(5, 0)
+    assert x.shape == (5, 6, 25, 60) and (y == 0).all()
+    full = ds.takes[0].motion  # channel p*3 + c is person p, axis c
+    s = next(s for s in range(5) if torch.allclose(x[0, 4, 5], torch.from_numpy(full[1, s:s + 60, 5, 1])))
+    assert torch.allclose(x[0, 0, 7], torch.from_numpy(full[0, s:s + 60, 7, 0]))
+
+
+def test_show_cli_renders_png(tmp_path, capsys):
+    from actformer.data.__main__ import main
+    path = tiny(tmp_path)
+    png = tmp_path / "s.png"
+    main(["show", str(path), "--png", str(png), "--class", "c1", "--frames", "30"])
+    out = capsys.readouterr().out
+    assert "extra take" in out and "take3" in out and png.stat().st_size > 1000
+
+
+SRC = default_src()
+
+
+@pytest.mark.skipif(not (SRC / "cmu_salsa_pairs").is_dir(), reason="shared/data not present")
+def test_real_cmu_build(tmp_path):
+    out = build("cmu-2p", SRC, tmp_path / "cmu-2p.npz")
+    committed = ROOT / "datasets" / "cmu-2p.npz"
+    if committed.exists():
+        assert out.read_bytes() == committed.read_bytes(), "datasets/cmu-2p.npz is stale: rebuild it"
+    ds = load_dataset(out)
+    assert ds.persons == 2 and ds.class_names == ["salsa"]
+    assert {t.split for t in ds.takes if t.label == 0} == {"train", "test"}
+    extra = [t for t in ds.takes if t.label < 0]
+    assert [t.name for t in extra] == ["shake-hands_1819_01"] and extra[0].frames == 76
+    j = ds.joints(ds.takes[0])
+    assert 1.2 < np.median(j[:, :, 3, 1]) < 1.9  # heads up, metres
+    gap = np.linalg.norm(j[1, :, 0, [0, 2]] - j[0, :, 0, [0, 2]], axis=0)
+    assert 0.3 < np.median(gap) < 1.2  # partners dance close together
+    for t in (ds.takes[0], extra[0]):  # Daz and MotionBuilder skeletons: left is the person's left
+        j = ds.joints(t)
+        for p in range(2):
+            fwd = np.cross(j[p, :, 12] - j[p, :, 16], [0, 1, 0])
+            toes = j[p, :, [15, 19]].mean(0) - j[p, :, [14, 18]].mean(0)
+            assert np.median(np.sum(fwd * toes, axis=1)) > 0
+
+
+@pytest.mark.skipif(not (SRC / "bandai_namco_motiondataset1").is_dir(), reason="shared/data not present")
+def test_real_bandai_build(tmp_path):
+    out = build("bandai-1p", SRC, tmp_path / "bandai-1p.npz")
+    committed = ROOT / "datasets" / "bandai-1p.npz"
+    if committed.exists():
+        assert out.read_bytes() == committed.read_bytes(), "datasets/bandai-1p.npz is stale: rebuild it"
+    ds = load_dataset(out)
+    assert ds.persons == 1 and len(ds.class_names) == 16 and ds.class_names[0] == "walk"
+    assert {t.style for t in ds.takes if t.split == "test"} == {"happy", "old"}
+    assert "CC BY-NC 4.0" in ds.meta["licence"] and "Bandai Namco" in ds.meta["attribution"]
+    j = ds.joints(next(t for t in ds.takes if t.name == "walk_normal_001"))
+    assert 1.3 < np.median(j[0, :, 3, 1]) < 1.8
+    # the person's left is on their left: (left hip - right hip) x up points forward, the way the toes point
+    fwd = np.cross(j[0, :, 12] - j[0, :, 16], [0, 1, 0])
+    toes = j[0, :, [15, 19]].mean(0) - j[0, :, [14, 18]].mean(0)
+    assert np.median(np.sum(fwd * toes, axis=1)) > 0
+
+
+def test_unknown_dataset_name():
+    with pytest.raises(SystemExit):
+        build("nope")

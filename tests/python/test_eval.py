@@ -1,0 +1,299 @@
+"""Evaluation: metrics against closed forms, the ST-GCN recognizer, and the evaluate CLI end to end.
+
+Small and single-threaded: the machine is shared with training runs.
+"""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from actformer import evaluate as ev
+from actformer import metrics
+from actformer import recognizer as rz
+from actformer.skeleton import NUM_JOINTS, PARENTS, fk, limb_lengths, to_canonical
+
+torch.set_num_threads(1)
+
+# --------------------------------------------------------------------------------------------
+# metrics
+
+
+def test_fid_self_is_zero_and_mean_shift_adds_its_square():
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((2000, 8)) @ rng.standard_normal((8, 8))
+    assert metrics.fid(x, x) == pytest.approx(0.0, abs=1e-8)
+    shift = np.array([0.5, -1.0, 2.0, 0, 0, 0, 0, 0.25])
+    # same covariance, so the trace term vanishes and FID is |shift|^2
+    assert metrics.fid(x, x + shift) == pytest.approx(shift @ shift, rel=1e-6)
+    assert metrics.fid(x, x + 2 * shift) > metrics.fid(x, x + shift)
+
+
+def test_fid_matches_closed_form_for_gaussians():
+    rng = np.random.default_rng(1)
+    mu1, mu2 = rng.standard_normal(4), rng.standard_normal(4)
+    a, b = rng.uniform(0.5, 2, 4), rng.uniform(0.5, 2, 4)
+    # diagonal: tr(S1 + S2 - 2 sqrt(S1 S2)) = sum (sqrt a - sqrt b)^2
+    closed = np.sum((mu1 - mu2) ** 2) + np.sum((np.sqrt(a) - np.sqrt(b)) ** 2)
+    assert metrics.fid_from_stats(mu1, np.diag(a), mu2, np.diag(b)) == pytest.approx(closed, rel=1e-10)
+    # full, non-commuting covariances: agree with scipy's sqrtm of the product
+    from scipy.linalg import sqrtm
+    m1, m2 = rng.standard_normal((4, 4)), rng.standard_normal((4, 4))
+    s1, s2 = m1 @ m1.T + 0.1 * np.eye(4), m2 @ m2.T + 0.1 * np.eye(4)
+    ref = np.sum((mu1 - mu2) ** 2) + np.trace(s1 + s2 - 2 * np.real(sqrtm(s1 @ s2)))
+    assert metrics.fid_from_stats(mu1, s1, mu2, s2) == pytest.approx(ref, rel=1e-8)
+    # the sample estimate converges to the closed form
+    x = rng.multivariate_normal(mu1, s1, 40000)
+    y = rng.multivariate_normal(mu2, s2, 40000)
+    assert metrics.fid(x, y) == pytest.approx(ref, rel=0.05)
+
+
+def test_diversity_and_multimodality_on_constructed_features():
+    rng = np.random.default_rng(2)
+    # points of a regular simplex: every pair of distinct samples is exactly d apart
+    d = 3.0
+    simplex = np.eye(50) * d / np.sqrt(2)
+    assert metrics.diversity(simplex, rng, pairs=200) == pytest.approx(d)
+    # three classes, each a simplex of its own scale, far apart from each other
+    feats, labels = [], []
+    for c, dc in enumerate([1.0, 2.0, 6.0]):
+        feats.append(np.eye(10) * dc / np.sqrt(2) + 100 * c)
+        labels += [c] * 10
+    feats = np.concatenate(feats)
+    labels = np.array(labels)
+    assert metrics.multimodality(feats, labels, rng, pairs_per_class=20) == pytest.approx(3.0)
+    # identical samples within a class: zero multimodality
+    assert metrics.multimodality(np.repeat(np.eye(3), 5, axis=0), np.repeat(np.arange(3), 5), rng) == 0.0
+    # random features: diversity estimates the mean pairwise distance
+    x = rng.standard_normal((300, 5))
+    full = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    expected = full.sum() / (300 * 299)
+    est = np.mean([metrics.diversity(x, rng, 200) for _ in range(50)])
+    assert est == pytest.approx(expected, rel=0.02)
+
+
+def test_confidence_interval_on_known_values():
+    mean, ci = metrics.mean_ci([1, 2, 3, 4, 5])
+    assert mean == 3.0
+    assert ci == pytest.approx(1.96 * np.sqrt(2.0) / np.sqrt(5))
+    assert metrics.mean_ci([7.0] * 20) == (7.0, 0.0)
+
+
+def test_accuracy_is_mean_per_class_recall():
+    labels = np.array([0] * 8 + [1] * 2)
+    pred = np.array([0] * 8 + [0, 1])  # class 0 all right, class 1 half right
+    assert metrics.accuracy(pred, labels, 3) == pytest.approx(0.75)  # class 2 absent: ignored
+    assert np.isnan(metrics.per_class_recall(pred, labels, 3)[2])
+
+
+# --------------------------------------------------------------------------------------------
+# graph
+
+
+def test_spatial_partitions():
+    A = rz.spatial_adjacency(center=20)
+    assert A.shape == (3, NUM_JOINTS, NUM_JOINTS)
+    np.testing.assert_allclose(A.sum(axis=(0, 1)), 1.0, atol=1e-6)  # columns normalised
+    assert np.all(A[0] == np.diag(np.diag(A[0])))  # root subset = the joint itself
+    # ElbowLeft (5): ShoulderLeft (4) is nearer SpineShoulder (20), WristLeft (6) farther
+    assert A[1, 4, 5] > 0 and A[2, 4, 5] == 0
+    assert A[2, 6, 5] > 0 and A[1, 6, 5] == 0
+    # the centre itself has no centripetal neighbour
+    assert A[1, :, 20].sum() == 0
+
+
+# --------------------------------------------------------------------------------------------
+# synthetic motion: 3 classes that swing different limbs
+
+
+def _rest_directions():
+    r = np.random.default_rng(123)
+    u = r.standard_normal((NUM_JOINTS, 3))
+    u[:, 1] -= 1.0  # mostly hanging down, like a relaxed body
+    return u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+REST = _rest_directions()
+LENGTHS = np.where(np.arange(NUM_JOINTS) == 0, 0.0, 0.2).astype(np.float32)
+CLASS_LIMBS = [[5, 6, 7], [9, 10, 11], [13, 14, 17, 18]]  # left arm, right arm, legs
+CLASS_AXES = [0, 1, 2]
+
+
+def synth_motion(label, frames, rng, persons=1):
+    """Canonical (P, frames, 25, 3): a sinusoidal swing of the class's limbs, random phase/speed."""
+    out = np.empty((persons, frames, NUM_JOINTS, 3), np.float32)
+    t = np.arange(frames)[:, None]
+    for p in range(persons):
+        u = np.broadcast_to(REST, (frames, NUM_JOINTS, 3)).copy()
+        u += 0.05 * rng.standard_normal(u.shape)
+        omega, phase = rng.uniform(0.15, 0.3), rng.uniform(0, 2 * np.pi)
+        u[:, CLASS_LIMBS[label], CLASS_AXES[label]] += 1.5 * np.sin(omega * t + phase)
+        u /= np.linalg.norm(u, axis=-1, keepdims=True)
+        u[:, 0] = [p * 0.8, 1.0, 0.0]  # root: persons side by side
+        u[:, 0] += 0.01 * rng.standard_normal((frames, 3))
+        out[p] = u
+    return out
+
+
+def write_synth_dataset(path, persons=1, train_per_class=16, test_per_class=6, frames=(60, 80)):
+    from actformer.data.dataset import Take, write_dataset
+    rng = np.random.default_rng(7)
+    takes, worlds = [], []
+    for split, n in (("train", train_per_class), ("test", test_per_class)):
+        for c in range(3):
+            for i in range(n):
+                m = synth_motion(c, int(rng.integers(*frames)), rng, persons)
+                takes.append(Take(f"{split}_{c}_{i}", c, split, m))
+                worlds.append(fk(m, LENGTHS))
+    takes.append(Take("extra", -1, "extra", synth_motion(0, 70, rng, persons)))  # not a class
+    meta = {"dataset": f"synth-{persons}p", "persons": persons, "fps": 30,
+            "classes": [{"index": c, "name": n, "label": n} for c, n in enumerate(["left", "right", "legs"])]}
+    write_dataset(path, takes, meta, worlds)
+    from actformer.data.dataset import load_dataset
+    return load_dataset(path)
+
+
+TINY = {"width": 8, "stages": (1, 2, 2), "strides": (1, 2, 1), "temporal_kernel": 5, "dropout": 0.0}
+
+
+class FakeSampler:
+    """Draws the synthetic motion of the requested class; noise only seeds it."""
+    frames, latent_size = 60, 8
+    class_names = ["left", "right", "legs"]
+    num_classes = 3
+
+    def __init__(self, persons, lengths, broken=False):
+        self.persons, self.lengths, self.broken = persons, lengths, broken
+
+    def __call__(self, class_id, noise):
+        assert class_id.dtype == np.int64 and noise.shape == (len(class_id), 8, 60)
+        seed = int(abs(noise[:, 0, 0].sum()) * 1e6)
+        rng = np.random.default_rng(seed)
+        labels = (class_id + 1) % 3 if self.broken else class_id  # broken: wrong class
+        m = np.stack([synth_motion(int(c), 60, rng, self.persons) for c in labels])
+        return fk(m, self.lengths).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def data1(tmp_path_factory):
+    return write_synth_dataset(tmp_path_factory.mktemp("d1") / "synth1.npz", persons=1)
+
+
+@pytest.fixture(scope="module")
+def data2(tmp_path_factory):
+    return write_synth_dataset(tmp_path_factory.mktemp("d2") / "synth2.npz", persons=2,
+                               train_per_class=10, test_per_class=4)
+
+
+@pytest.fixture(scope="module")
+def rec1(data1, tmp_path_factory):
+    # lr 0.1 for most of the run: the default decay at 1/8 of the epochs is for NTU-sized epochs
+    cfg = rz.TrainConfig(epochs=6, batch_size=16, milestones=(0.6, 0.9), model=TINY, device="cpu")
+    out = tmp_path_factory.mktemp("r1") / "rec.pt"
+    return rz.train_recognizer(data1, cfg, out=out, progress=False), out
+
+
+# --------------------------------------------------------------------------------------------
+# recognizer
+
+
+def test_real_windows_are_recentred_joint_positions(data1):
+    feeder = rz.make_feeder(data1, "train", 60)
+    assert all(t.label >= 0 and t.frames >= 60 for t in feeder.takes)  # no extra take
+    x, y = rz.sample_windows(feeder, 5, np.random.default_rng(0), takes=np.flatnonzero(feeder.labels == 2))
+    assert x.shape == (5, 1, 60, NUM_JOINTS, 3) and np.all(y == 2)
+    np.testing.assert_allclose(x[:, :, :, 0, [0, 2]].mean(axis=(1, 2)), 0, atol=1e-5)
+    np.testing.assert_allclose(limb_lengths(x)[..., 1:], 0.2, atol=1e-4)
+    np.testing.assert_allclose(rz.recentre(x), x, atol=1e-6)  # the Feeder's centring, idempotent
+
+
+def test_stgcn_shapes_both_variants():
+    for mode in ("concat", "person"):
+        cfg = rz.RecognizerConfig(num_classes=4, persons=2, mode=mode, **TINY)
+        net = rz.STGCN(cfg).eval()
+        logits, feats = net(torch.randn(3, 2, 60, NUM_JOINTS, 3))
+        assert logits.shape == (3, 4) and feats.shape == (3, cfg.feature_dim) == (3, 16)
+    # the paper's stack: 10 blocks, 256-d features, strides 2 at the first 128 and 256 blocks
+    full = rz.RecognizerConfig()
+    assert full.feature_dim == 256 and len(full.stages) == 10
+    assert [full.width * m for m, s in zip(full.stages, full.strides) if s == 2] == [128, 256]
+
+
+def test_tiny_recognizer_learns_separable_motion(rec1, data1):
+    rec, out = rec1
+    assert rec.meta["final_test_acc"]["concat"] >= 0.9
+    x, y = rz.sample_windows(rz.make_feeder(data1, "test"), 60, np.random.default_rng(5))
+    assert metrics.accuracy(rec.predict(x), y, 3) >= 0.9
+    # logs written beside the weights
+    stem = out.with_suffix("")
+    for suffix in (".log.csv", ".log.json", ".curve.png"):
+        assert (stem.parent / (stem.name + suffix)).stat().st_size > 0
+    assert len(json.loads((stem.parent / (stem.name + ".log.json")).read_text())) == 6
+
+
+def test_stale_recognizer_is_refused(rec1, data1):
+    rec, out = rec1
+    loaded = rz.load_recognizer(out, expected_sha256=data1.sha256)
+    x, _ = rz.sample_windows(rz.make_feeder(data1, "test"), 4, np.random.default_rng(0))
+    np.testing.assert_allclose(loaded.embed(x)["features"], rec.embed(x)["features"], atol=1e-5)
+    with pytest.raises(rz.StaleRecognizerError, match="sha256.*[Rr]etrain"):
+        rz.load_recognizer(out, expected_sha256="0" * 64)
+
+
+# --------------------------------------------------------------------------------------------
+# evaluate, end to end
+
+
+def test_evaluate_separates_good_and_broken_generators(rec1, data1):
+    rec, _ = rec1
+    cfg = ev.EvalConfig(samples_per_class=12, repeats=3, batch_size=36, stat_windows=120)
+    good = ev.evaluate(FakeSampler(1, data1.limb_lengths), data1, rec, cfg, progress=False)
+    bad = ev.evaluate(FakeSampler(1, data1.limb_lengths, broken=True), data1, rec, cfg, progress=False)
+    assert good["generated"]["accuracy"]["mean"] >= 0.9
+    assert bad["generated"]["accuracy"]["mean"] <= 0.2  # motion of the wrong class
+    assert good["real"]["accuracy"]["mean"] >= 0.9
+    assert "fid_agg_train" not in good["generated"]  # single person: no aggregate variant
+    # the same process as the real data: FID near the real reference, a wrong class still scores
+    # a similar FID (it is class-blind) but no accuracy
+    assert good["generated"]["fid_train"]["mean"] < 3 * good["real"]["fid_train"]["mean"] + 1.0
+    assert len(good["generated"]["fid_train"]["values"]) == 3
+
+
+def test_evaluate_cli_two_persons(data2, tmp_path, monkeypatch, capsys):
+    rec_path = tmp_path / "rec2.pt"
+    monkeypatch.setattr(rz, "_load_dataset", lambda p: data2)
+    rz.main(["train", "--data", "x.npz", "--out", str(rec_path), "--epochs", "2", "--width", "8",
+             "--batch-size", "16"])
+    assert "test accuracy" in capsys.readouterr().out
+    monkeypatch.setattr(ev, "_load_sampler", lambda p: FakeSampler(2, data2.limb_lengths))
+    out, plot = tmp_path / "res.json", tmp_path / "res.png"
+    ev.main(["--model", "fake.onnx", "--data", str(data2.path), "--recognizer", str(rec_path),
+             "--out", str(out), "--plot", str(plot), "--samples-per-class", "6", "--repeats", "2",
+             "--batch-size", "18", "--stat-windows", "60"])
+    table = capsys.readouterr().out
+    assert "FID agg. vs train" in table and "±" in table
+    res = json.loads(out.read_text())
+    assert set(res["generated"]) == set(ev.METRICS)  # aggregate FID present for two persons
+    assert all(np.isfinite(res["generated"][k]["mean"]) for k in ev.METRICS)
+    assert res["recognizer"]["variants"] == ["concat", "person"]
+    assert len(res["per_class_accuracy"]["generated"]) == 3
+    assert plot.stat().st_size > 10_000
+    # a recognizer of another dataset is refused before any sampling
+    other = write_synth_dataset(tmp_path / "other.npz", persons=2, train_per_class=2, test_per_class=1,
+                                frames=(61, 62))
+    with pytest.raises(rz.StaleRecognizerError):
+        ev.main(["--model", "fake.onnx", "--data", str(other.path), "--recognizer", str(rec_path)])
+
+
+def test_single_class_dataset_skips_training(tmp_path):
+    from actformer.data.dataset import Take, load_dataset, write_dataset
+    rng = np.random.default_rng(3)
+    takes = [Take(f"t{i}", 0, "train" if i < 4 else "test", synth_motion(0, 70, rng)) for i in range(6)]
+    meta = {"dataset": "one", "persons": 1, "fps": 30, "classes": [{"index": 0, "name": "only", "label": "only"}]}
+    write_dataset(tmp_path / "one.npz", takes, meta, [fk(t.motion, LENGTHS) for t in takes])
+    data = load_dataset(tmp_path / "one.npz")
+    with pytest.warns(UserWarning, match="cannot learn"):
+        rec = rz.train_recognizer(data, rz.TrainConfig(epochs=5, model=TINY), progress=False)
+    assert [r["epoch"] for r in rec.meta["history"]] == [0]
+    x, _ = rz.sample_windows(rz.make_feeder(data, "test"), 8, rng)
+    assert np.isfinite(rec.embed(x)["features"]).all()

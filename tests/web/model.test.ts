@@ -1,0 +1,181 @@
+/**
+ * Every model listed in public/models/manifest.json, run on onnxruntime-web (WASM, Node):
+ * loading + sha256, output shape, finiteness, limb lengths, determinism, golden parity.
+ */
+import { readFileSync } from 'node:fs';
+import { afterAll, beforeAll, describe, expect, it } from 'vitest';
+import { ActFormerModel, ModelLoadError, type ModelMeta, type Progress } from '../../src/model';
+import { boneLengths, allFinite, type Motion } from '../../src/skeleton';
+import { availableModelIds, diskFetch, goldenFixtures, loadOrtWeb, manifestIds, MODELS_DIR, readMeta } from './helpers';
+
+const ids = availableModelIds();
+
+describe('manifest', () => {
+  it('lists at least one model present on disk', () => {
+    expect(ids.length, `no loadable model in ${MODELS_DIR}/manifest.json`).toBeGreaterThan(0);
+  });
+  it('every listed model has metadata and an ONNX file', () => {
+    expect(availableModelIds()).toEqual(manifestIds());
+  });
+});
+
+function maxAbsDiff(a: ArrayLike<number>, b: ArrayLike<number>): number {
+  let m = 0;
+  for (let i = 0; i < a.length; i++) m = Math.max(m, Math.abs(a[i] - b[i]));
+  return m;
+}
+
+describe.each(ids)('model %s', (id) => {
+  let model: ActFormerModel;
+  let meta: ModelMeta;
+  const progress: Progress[] = [];
+  let single: Motion;
+
+  beforeAll(async () => {
+    meta = readMeta(id);
+    const { base, fetch } = diskFetch();
+    model = await ActFormerModel.load({
+      baseUrl: base, id, fetch, backend: 'auto', getOrt: loadOrtWeb, onProgress: (p) => progress.push(p),
+    });
+    single = (await model.generate(0, 1234, 1)).motion;
+  });
+  afterAll(async () => { await model?.dispose(); });
+
+  it('loads (size + sha256 verified, WASM in Node) with progress reports', () => {
+    expect(model.backend).toBe('wasm');
+    expect(model.sizeBytes).toBe(meta.onnx.bytes);
+    expect(progress.some((p) => p.phase === 'download')).toBe(true);
+    expect(progress.at(-1)?.fraction).toBe(1);
+    expect(meta.persons).toBeGreaterThanOrEqual(1);
+    expect(meta.persons).toBeLessThanOrEqual(5);
+  });
+
+  it('outputs joints [B, P, T, 25, 3], all finite, for B = 1 and B = 3', async () => {
+    expect(single.joints.length).toBe(meta.persons * meta.frames * 25 * 3);
+    expect(allFinite(single.joints)).toBe(true);
+    const r = await model.generate(meta.classes.length - 1, 7, 3);
+    expect(r.motion.batch).toBe(3);
+    expect(r.motion.joints.length).toBe(3 * meta.persons * meta.frames * 25 * 3);
+    expect(allFinite(r.motion.joints)).toBe(true);
+    expect(r.ms).toBeGreaterThan(0);
+  });
+
+  it('bone lengths equal the metadata limb_lengths (within 1e-3 m)', () => {
+    const lengths = boneLengths(single, model.skeleton.parents);
+    const J = single.numJoints;
+    let worst = 0;
+    for (let f = 0; f < lengths.length / J; f++) {
+      for (let j = 0; j < J; j++) {
+        if (model.skeleton.parents[j] < 0) continue;
+        worst = Math.max(worst, Math.abs(lengths[f * J + j] - meta.limb_lengths[j]));
+      }
+    }
+    expect(worst).toBeLessThanOrEqual(1e-3);
+  });
+
+  it('same seed and class give identical joints; another seed or class differs', async () => {
+    const again = (await model.generate(0, 1234, 1)).motion;
+    expect(maxAbsDiff(again.joints, single.joints)).toBe(0);
+    const otherSeed = (await model.generate(0, 1235, 1)).motion;
+    expect(maxAbsDiff(otherSeed.joints, single.joints)).toBeGreaterThan(1e-3);
+    if (meta.classes.length > 1) {
+      const otherClass = (await model.generate(1, 1234, 1)).motion;
+      expect(maxAbsDiff(otherClass.joints, single.joints)).toBeGreaterThan(1e-3);
+    }
+  });
+
+  it('a batch started at seed s equals single runs at s, s+1, ... (mod 2^32)', async () => {
+    const batch = (await model.generate(0, 4294967295, 2)).motion;
+    expect(batch.seeds).toEqual([4294967295, 0]);
+    const n = meta.persons * meta.frames * 25 * 3;
+    const a = (await model.generate(0, 4294967295, 1)).motion.joints;
+    const b = (await model.generate(0, 0, 1)).motion.joints;
+    expect(maxAbsDiff(batch.joints.subarray(0, n), a)).toBeLessThanOrEqual(1e-5);
+    expect(maxAbsDiff(batch.joints.subarray(n), b)).toBeLessThanOrEqual(1e-5);
+  });
+
+  it('rejects bad class ids and seeds', async () => {
+    await expect(model.generate(meta.classes.length, 1, 1)).rejects.toThrow(RangeError);
+    await expect(model.generate(0, -1, 1)).rejects.toThrow(RangeError);
+    await expect(model.generate(0, 2 ** 32, 1)).rejects.toThrow(RangeError);
+  });
+});
+
+describe('golden fixtures (Python export vs onnxruntime-web WASM, <= 1e-4 m)', () => {
+  const fixtures = goldenFixtures().filter((g) => ids.includes(g.id));
+  it('exist for at least one model', () => {
+    expect(fixtures.length).toBeGreaterThan(0);
+  });
+  describe.each(fixtures)('$id', ({ id, path }) => {
+    it('every case matches', async () => {
+      const golden = JSON.parse(readFileSync(path, 'utf8')) as { id: string; cases: { class_id: number; seed: number; joints: number[][][][] }[] };
+      expect(golden.id).toBe(id);
+      expect(golden.cases.length).toBeGreaterThan(0);
+      const { base, fetch } = diskFetch();
+      const model = await ActFormerModel.load({ baseUrl: base, id, fetch, backend: 'wasm', getOrt: loadOrtWeb });
+      try {
+        for (const c of golden.cases) {
+          const got = (await model.generate(c.class_id, c.seed, 1)).motion.joints;
+          const want = c.joints.flat(3);
+          expect(want.length).toBe(got.length);
+          expect(maxAbsDiff(got, want), `class ${c.class_id} seed ${c.seed}`).toBeLessThanOrEqual(1e-4);
+        }
+      } finally {
+        await model.dispose();
+      }
+    });
+  });
+});
+
+describe('load errors', () => {
+  const id = ids[0];
+  const good = diskFetch();
+  const meta = id ? readMeta(id) : undefined;
+
+  async function loadWith(patch: (res: Response, url: string) => Promise<Response> | Response) {
+    const fetch = (async (input: RequestInfo | URL, init?: RequestInit) => {
+      const res = await good.fetch(input, init);
+      return patch(res, String(input));
+    }) as typeof globalThis.fetch;
+    return ActFormerModel.load({ baseUrl: good.base, id, fetch, backend: 'wasm', getOrt: loadOrtWeb });
+  }
+
+  it.runIf(!!id)('a missing ONNX file → kind "missing"', async () => {
+    const err = await loadWith((res, url) => (url.endsWith('.onnx') ? new Response('nope', { status: 404 }) : res)).catch((e) => e);
+    expect(err).toBeInstanceOf(ModelLoadError);
+    expect(err.kind).toBe('missing');
+    expect(err.message).toMatch(/missing/);
+  });
+
+  it.runIf(!!id)('a truncated ONNX file → kind "truncated"', async () => {
+    const err = await loadWith(async (res, url) => {
+      if (!url.endsWith('.onnx')) return res;
+      const b = new Uint8Array(await res.arrayBuffer());
+      return new Response(b.subarray(0, b.length >> 1));
+    }).catch((e) => e);
+    expect(err).toBeInstanceOf(ModelLoadError);
+    expect(err.kind).toBe('truncated');
+  });
+
+  it.runIf(!!id)('a corrupted ONNX file (same size) → kind "checksum"', async () => {
+    const err = await loadWith(async (res, url) => {
+      if (!url.endsWith('.onnx')) return res;
+      const b = new Uint8Array(await res.arrayBuffer());
+      b[b.length >> 1] ^= 0xff;
+      return new Response(b);
+    }).catch((e) => e);
+    expect(err).toBeInstanceOf(ModelLoadError);
+    expect(err.kind).toBe('checksum');
+    expect(err.message).toMatch(/sha256/);
+  });
+
+  it.runIf(!!id)('missing metadata → kind "missing"; broken metadata → kind "metadata"', async () => {
+    const { base, fetch } = diskFetch();
+    const e1 = await ActFormerModel.load({ baseUrl: base, id: 'no-such-model', fetch, getOrt: loadOrtWeb }).catch((e) => e);
+    expect(e1.kind).toBe('missing');
+    const e2 = await ActFormerModel.load({
+      baseUrl: base, id, fetch, getOrt: loadOrtWeb, meta: { ...meta!, limb_lengths: [1] },
+    }).catch((e) => e);
+    expect(e2.kind).toBe('metadata');
+  });
+});
