@@ -1,16 +1,43 @@
-import { defineConfig } from 'vite';
+import { createReadStream, existsSync, statSync } from 'node:fs';
+import { resolve, sep } from 'node:path';
+import { defineConfig, type Plugin } from 'vite';
+
+/**
+ * `vite preview` gzips every response on the fly, .wasm included: ~1 s of CPU per 30 MB request.
+ * On loopback the bytes are free, so serve the ORT .wasm files as they are (static hosts such as
+ * GitHub Pages compress and cache them themselves).
+ */
+function previewWasmAsIs(): Plugin {
+  return {
+    name: 'actformer:preview-wasm-as-is',
+    configurePreviewServer(server) {
+      const dist = resolve(server.config.root, server.config.build.outDir);
+      server.middlewares.use((req, res, next) => {
+        const path = decodeURIComponent((req.url ?? '').split('?')[0]);
+        if (!path.endsWith('.wasm')) return next();
+        const file = resolve(dist, `.${path}`);
+        if (!file.startsWith(dist + sep) || !existsSync(file)) return next();
+        res.setHeader('Content-Type', 'application/wasm');
+        res.setHeader('Content-Length', String(statSync(file).size));
+        res.setHeader('Cache-Control', 'no-cache');
+        createReadStream(file).pipe(res);
+      });
+    },
+  };
+}
 
 // Static site, relative base: works from any sub-path (GitHub Pages project sites, file servers).
 // ACTFORMER_PUBLIC_DIR lets development point at another folder of models (default public/).
 export default defineConfig({
   base: './',
   publicDir: process.env.ACTFORMER_PUBLIC_DIR || 'public',
+  plugins: [previewWasmAsIs()],
   // onnxruntime-web finds its .wasm via import.meta.url; pre-bundling would break that in dev.
   optimizeDeps: { exclude: ['onnxruntime-web'] },
   build: {
     target: 'es2022',
     outDir: 'dist',
-    // The ORT bundles are ~400 kB minified; they load on demand in their own chunks.
+    // three.js makes the main chunk ~600 kB; the ORT bundles load on demand in their own chunks.
     chunkSizeWarningLimit: 800,
   },
   server: { host: '127.0.0.1', port: 5173 },

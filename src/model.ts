@@ -79,6 +79,8 @@ export interface LoadOptions {
   onBackendChange?: (e: BackendEvent) => void;
   /** WASM threads (default 1; more only helps when the page is cross-origin isolated). */
   numThreads?: number;
+  /** Things worth telling people that are not errors (e.g. fp16 file unusable, fp32 used). */
+  onNotice?: (text: string) => void;
 }
 
 export interface GenerateResult {
@@ -263,7 +265,23 @@ export class ActFormerModel {
     report('metadata', 0, 0, 0);
     const meta = opts.meta ?? await loadMeta(opts.baseUrl, opts.id, f, opts.signal);
     if (opts.meta) validateMeta(meta, `${opts.id}.json`);
-    const file = opts.allowFp16 && meta.onnx_fp16?.file ? meta.onnx_fp16 : meta.onnx;
+    if (opts.allowFp16 && meta.onnx_fp16?.file) {
+      try {
+        return await ActFormerModel.loadFile(meta, meta.onnx_fp16, opts, report);
+      } catch (e) {
+        if (e instanceof ModelLoadError && e.kind === 'aborted') throw e;
+        // The smaller file is optional: say why, then use the fp32 one.
+        opts.onNotice?.(`The fp16 model could not be used (${errorText(e)}); loading the fp32 model instead.`);
+      }
+    }
+    return ActFormerModel.loadFile(meta, meta.onnx, opts, report);
+  }
+
+  private static async loadFile(
+    meta: ModelMeta, file: OnnxFileMeta, opts: LoadOptions,
+    report: (phase: Progress['phase'], loaded: number, total: number, fraction: number) => void,
+  ): Promise<ActFormerModel> {
+    const f = opts.fetch ?? fetch;
     const url = resolveUrl(opts.baseUrl, file.file);
     const bytes = await fetchBytes(url, file.bytes, {
       fetch: f,
@@ -307,6 +325,16 @@ export class ActFormerModel {
     });
     this.queue = job.catch(() => undefined);
     return job;
+  }
+
+  /** The GPUDevice onnxruntime uses, when on WebGPU (e.g. to watch or, in tests, destroy it). */
+  async webgpuDevice(): Promise<{ destroy(): void; lost: Promise<unknown> } | null> {
+    if (this.backend !== 'webgpu') return null;
+    try {
+      return ((await this.ort.env.webgpu.device) as unknown as { destroy(): void; lost: Promise<unknown> }) ?? null;
+    } catch {
+      return null;
+    }
   }
 
   async dispose(): Promise<void> {

@@ -72,6 +72,7 @@ export class MotionRenderer {
   private needsLabelUpdate = true;
   private boundsCenter = new THREE.Vector3();
   private boundsRadius = 1;
+  private box = new THREE.Box3(new THREE.Vector3(-1, 0, -1), new THREE.Vector3(1, 1.8, 1));
   // scratch (no per-frame allocation)
   private m4 = new THREE.Matrix4();
   private v0 = new THREE.Vector3();
@@ -100,7 +101,7 @@ export class MotionRenderer {
 
     const bg = new THREE.Color('#1b2130');
     this.scene.background = bg;
-    this.scene.fog = new THREE.Fog(bg, 14, 40);
+    this.scene.fog = new THREE.Fog(bg, 12, 32);
 
     this.camera = new THREE.PerspectiveCamera(40, 1, 0.05, 200);
     this.camera.position.set(2.5, 1.8, 4.5);
@@ -130,19 +131,19 @@ export class MotionRenderer {
     // Ground: matte floor receiving shadows, 1 m grid with 0.25 m sub-grid.
     const floor = new THREE.Mesh(
       new THREE.CircleGeometry(40, 64).rotateX(-Math.PI / 2),
-      new THREE.MeshStandardMaterial({ color: '#2a3142', roughness: 0.95, metalness: 0 }),
+      new THREE.MeshStandardMaterial({ color: '#161b26', roughness: 0.92, metalness: 0 }),
     );
     floor.receiveShadow = true;
     floor.name = 'floor';
     this.scene.add(floor);
-    const fine = new THREE.GridHelper(40, 160, '#39425a', '#323a4f');
+    const fine = new THREE.GridHelper(40, 160, '#4b5675', '#4b5675');
     fine.position.y = 0.001;
-    const coarse = new THREE.GridHelper(40, 40, '#5d6b8f', '#4a5572');
+    const coarse = new THREE.GridHelper(40, 40, '#8a9bc6', '#8a9bc6');
     coarse.position.y = 0.002;
     for (const g of [fine, coarse]) {
       const mat = g.material as THREE.Material;
       mat.transparent = true;
-      mat.opacity = g === fine ? 0.5 : 0.9;
+      mat.opacity = g === fine ? 0.45 : 0.6;
       mat.depthWrite = false;
       this.scene.add(g);
     }
@@ -158,6 +159,7 @@ export class MotionRenderer {
       m.count = 0;
       m.frustumCulled = false;
       m.instanceMatrix.setUsage(THREE.DynamicDrawUsage);
+      m.setColorAt(0, new THREE.Color(1, 1, 1)); // instance colours from the start: one shader variant
       this.scene.add(m);
     }
 
@@ -267,34 +269,41 @@ export class MotionRenderer {
   frameCamera(): void {
     const m = this.motion;
     if (!m) return;
-    const center = this.boundsCenter;
-    const radius = Math.max(0.8, this.boundsRadius);
+    const box = this.box;
+    const center = box.getCenter(new THREE.Vector3());
     const forward = this.facing(m);
-    // Three-quarter view: rotate the facing direction 28° about Y, look slightly down.
-    forward.applyAxisAngle(UP, 0.49);
-    const fov = THREE.MathUtils.degToRad(this.camera.fov);
-    const aspect = Math.max(0.3, this.camera.aspect);
-    const fit = Math.min(fov / 2, Math.atan(Math.tan(fov / 2) * aspect));
-    const dist = (radius / Math.sin(fit)) * 1.02;
-    const elev = 0.3;
+    // Three-quarter view for one sample (28° off the facing direction), nearly frontal for a row
+    // of variations; look slightly down.
+    forward.applyAxisAngle(UP, m.batch > 1 ? 0.12 : 0.49);
+    const elev = m.batch > 1 ? 0.2 : 0.26;
+    const back = new THREE.Vector3(forward.x * Math.cos(elev), Math.sin(elev), forward.z * Math.cos(elev)).normalize();
+    const right = new THREE.Vector3().crossVectors(UP, back).normalize();
+    const camUp = new THREE.Vector3().crossVectors(back, right);
+    const tanV = Math.tan(THREE.MathUtils.degToRad(this.camera.fov) / 2);
+    const tanH = tanV * Math.max(0.3, this.camera.aspect);
+    // Smallest distance at which all 8 corners of the motion's bounds fit the view, plus margin.
+    let dist = 1.2;
+    const c = new THREE.Vector3();
+    for (let i = 0; i < 8; i++) {
+      c.set(i & 1 ? box.max.x : box.min.x, i & 2 ? box.max.y : box.min.y, i & 4 ? box.max.z : box.min.z).sub(center);
+      const x = Math.abs(c.dot(right)), y = Math.abs(c.dot(camUp)), z = c.dot(back);
+      dist = Math.max(dist, z + (x * 1.12) / tanH, z + (y * 1.12) / tanV);
+    }
     this.controls.target.copy(center);
-    this.camera.position.set(
-      center.x + forward.x * dist * Math.cos(elev),
-      center.y + dist * Math.sin(elev),
-      center.z + forward.z * dist * Math.cos(elev),
-    );
+    this.camera.position.copy(center).addScaledVector(back, dist);
     this.camera.near = Math.max(0.02, dist / 100);
     this.camera.far = dist * 20 + 50;
     this.camera.updateProjectionMatrix();
     this.controls.update();
     // Shadow camera covers the figures.
+    const radius = box.getSize(c).length() / 2;
     const sh = this.sun.shadow.camera;
-    const ext = radius * 1.6 + 0.5;
+    const ext = radius * 1.3 + 0.5;
     sh.left = -ext; sh.right = ext; sh.top = ext; sh.bottom = -ext;
-    sh.near = 0.1; sh.far = 30;
+    sh.near = 0.1; sh.far = 40;
     sh.updateProjectionMatrix();
     this.sun.target.position.copy(center).setY(0);
-    this.sun.position.set(center.x + 3, 7, center.z + 4);
+    this.sun.position.set(center.x + 3, 8, center.z + 5);
     this.needsLabelUpdate = true;
   }
 
@@ -417,6 +426,7 @@ export class MotionRenderer {
       }
     }
     box.min.y = Math.min(box.min.y, 0);
+    this.box.copy(box);
     box.getCenter(this.boundsCenter);
     this.boundsRadius = box.getSize(this.v1).length() / 2;
   }

@@ -1,42 +1,64 @@
 /**
  * Loads onnxruntime-web on demand, in its own chunks:
- *  - WebGPU (JSEP) build when a WebGPU adapter is used — it also runs the WASM EP;
+ *  - the WebGPU (JSEP) build when a WebGPU adapter exists — it also runs the WASM EP;
  *  - the smaller WASM-only build otherwise.
- * The .wasm binaries are bundled by vite (no CDN); their URLs are handed to ORT explicitly.
+ * The .wasm binaries are bundled by vite (nothing from a CDN) and `env.wasm.wasmPaths` points
+ * ORT at those bundled files. `warmUp()` opens a tiny session at page start so the .wasm
+ * download + compile run in parallel with the model download.
  */
 import type { Backend, OrtModule } from '../src/model';
 import jsepWasmUrl from 'onnxruntime-web/ort-wasm-simd-threaded.jsep.wasm?url';
 import wasmOnlyUrl from 'onnxruntime-web/ort-wasm-simd-threaded.wasm?url';
 
-let webgpuBuild: Promise<OrtModule> | null = null;
-let wasmBuild: Promise<OrtModule> | null = null;
+type Build = 'webgpu' | 'wasm';
+const builds: Partial<Record<Build, Promise<OrtModule>>> = {};
 
 const abs = (u: string) => new URL(u, document.baseURI).href;
 
-function configure(ort: OrtModule, wasmUrl: string): OrtModule {
-  ort.env.wasm.wasmPaths = { wasm: abs(wasmUrl) };
+/** An 85-byte ONNX model (float[1] → Identity → float[1]) used to initialise the runtime early. */
+const WARMUP_MODEL = 'CAgSDWFjdGZvcm1lci13ZWI6PAoQCgF4EgF5IghJZGVudGl0eRIGd2FybXVwWg8KAXgSCgoICAESBAoCCAFiDwoBeRIKCggIARIECgIIAUIECgAQEQ==';
+
+export function numThreads(): number {
   // Threads need SharedArrayBuffer (cross-origin isolation); static hosting usually lacks it.
-  ort.env.wasm.numThreads = globalThis.crossOriginIsolated ? Math.min(4, navigator.hardwareConcurrency || 1) : 1;
-  ort.env.logLevel = 'error';
-  return ort;
+  return globalThis.crossOriginIsolated ? Math.min(4, navigator.hardwareConcurrency || 1) : 1;
 }
 
-export function loadWebGpuOrt(): Promise<OrtModule> {
-  webgpuBuild ??= import('onnxruntime-web').then((m) => configure(m as unknown as OrtModule, jsepWasmUrl));
-  return webgpuBuild;
-}
-
-export function loadWasmOrt(): Promise<OrtModule> {
-  // Once the WebGPU build is loaded, reuse it for WASM too (one runtime in memory).
-  if (webgpuBuild) return webgpuBuild;
-  wasmBuild ??= import('onnxruntime-web/wasm').then((m) => configure(m as unknown as OrtModule, wasmOnlyUrl));
-  return wasmBuild;
+function load(build: Build): Promise<OrtModule> {
+  builds[build] ??= (async () => {
+    const mod = (build === 'webgpu' ? await import('onnxruntime-web') : await import('onnxruntime-web/wasm')) as unknown as OrtModule;
+    mod.env.wasm.wasmPaths = { wasm: abs(build === 'webgpu' ? jsepWasmUrl : wasmOnlyUrl) };
+    mod.env.wasm.numThreads = numThreads();
+    mod.env.logLevel = 'error';
+    return mod;
+  })();
+  return builds[build]!;
 }
 
 export function getOrt(backend: Backend): Promise<OrtModule> {
-  return backend === 'webgpu' ? loadWebGpuOrt() : loadWasmOrt();
+  // Once the WebGPU build is loaded, reuse it for WASM too (one runtime in memory).
+  if (backend === 'wasm' && builds.webgpu && !builds.wasm) return builds.webgpu;
+  return load(backend === 'webgpu' ? 'webgpu' : 'wasm');
 }
 
-export function numThreads(): number {
-  return globalThis.crossOriginIsolated ? Math.min(4, navigator.hardwareConcurrency || 1) : 1;
+/** Load the runtime for a backend and initialise it (fetch + compile the .wasm) with a tiny model. */
+export async function warmUp(backend: Backend): Promise<void> {
+  const ort = await getOrt(backend);
+  const bytes = Uint8Array.from(atob(WARMUP_MODEL), (c) => c.charCodeAt(0));
+  const s = await ort.InferenceSession.create(bytes, { executionProviders: [backend] });
+  await s.release();
+}
+
+let adapterProbe: Promise<boolean> | null = null;
+/** Does this browser give a WebGPU adapter? (cached) */
+export function probeWebGPU(): Promise<boolean> {
+  adapterProbe ??= (async () => {
+    const gpu = (navigator as Navigator & { gpu?: { requestAdapter(): Promise<unknown> } }).gpu;
+    if (!gpu) return false;
+    try {
+      return (await gpu.requestAdapter()) != null;
+    } catch {
+      return false;
+    }
+  })();
+  return adapterProbe;
 }

@@ -89,11 +89,11 @@ def generate(sampler, class_ids, rng, batch_size, bar=None):
     return np.concatenate(out)
 
 
-def score(emb, labels, stats, num_classes, cfg, rng):
+def score(emb, labels, refs, num_classes, cfg, rng):
     """All metrics of one embedded set; returns (scalar metrics, per-class recall)."""
     res = {}
     for split in ("train", "test"):
-        ref = stats.get(split)
+        ref = refs.get(split)
         if ref is None:
             continue
         # compare the classes both sets have: some classes have no test takes
@@ -131,8 +131,8 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True):
     feeders = {s: make_feeder(dataset, s, frames) for s in ("train", "test")}
     if feeders["train"] is None:
         raise ValueError(f"dataset has no labelled training takes of >= {frames} frames")
-    stats = {s: real_features(f, recognizer, max(cfg.stat_windows, len(f)), rng, cfg.batch_size)
-             for s, f in feeders.items() if f is not None}
+    refs = {s: real_features(f, recognizer, max(cfg.stat_windows, len(f)), rng, cfg.batch_size)
+            for s, f in feeders.items() if f is not None}
     real_split = "test" if feeders["test"] is not None else "train"
 
     class_ids = np.repeat(np.arange(C), S)
@@ -143,11 +143,11 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True):
     for r in range(cfg.repeats):
         rr = np.random.default_rng([cfg.seed, r + 1])  # each round reproducible on its own
         gen = generate(sampler, class_ids, rr, cfg.batch_size, bar)
-        m, rec = score(recognizer.embed(gen, cfg.batch_size), class_ids, stats, C, cfg, rr)
+        m, rec = score(recognizer.embed(gen, cfg.batch_size), class_ids, refs, C, cfg, rr)
         rows["generated"].append(m)
         recalls["generated"].append(rec)
         real, real_labels = real_windows_per_class(feeders[real_split], S, rr)
-        m, rec = score(recognizer.embed(real, cfg.batch_size), real_labels, stats, C, cfg, rr)
+        m, rec = score(recognizer.embed(real, cfg.batch_size), real_labels, refs, C, cfg, rr)
         rows["real"].append(m)
         recalls["real"].append(rec)
         bar.set_postfix(fid=f"{np.mean([x['fid_train'] for x in rows['generated']]):.2f}",
@@ -224,9 +224,14 @@ def plot_results(results, path):
     for off, who in ((-0.2, "generated"), (0.2, "real")):
         vals = [np.nan if v is None else v for v in pc[who]]
         ax.bar(x + off, vals, 0.4, color=colors[who], label=who)
+        for xi, v in zip(x, vals):  # tell "no data" (no test takes) apart from recall 0
+            if np.isnan(v):
+                ax.text(xi + off, 0.02, "n/a", rotation=90, ha="center", va="bottom", fontsize=7,
+                        color=colors[who])
     ax.set_xticks(x, pc["class_names"], rotation=45, ha="right", fontsize=8)
-    ax.set(ylabel="recall", ylim=(0, 1.05), title="per-class recognition accuracy")
-    ax.legend(fontsize=8)
+    ax.set(ylabel="recall", ylim=(0, 1.05))
+    ax.set_title("per-class recognition accuracy", loc="left", fontsize=10)
+    ax.legend(fontsize=8, ncol=2, loc="lower right", bbox_to_anchor=(1, 1))
     ax.grid(axis="y", alpha=0.3)
     p = results["protocol"]
     fig.suptitle(f"generated vs real: {p['samples_per_class']} samples/class, {p['repeats']} repeats, "

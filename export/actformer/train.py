@@ -376,7 +376,7 @@ def main(argv=None):
     trainer = Trainer(cfg, dataset, out_dir, rank, world_size, device)
     if resume_ckpt is not None:
         trainer.load_state(resume_ckpt, source=args.resume)
-    target = args.steps or total_cycles(cfg, trainer.feeder)
+    target = args.steps if args.steps is not None else total_cycles(cfg, trainer.feeder)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=1))

@@ -127,6 +127,45 @@ describe('golden fixtures (Python export vs onnxruntime-web WASM, <= 1e-4 m)', (
   });
 });
 
+describe('fp16 model files (onnx_fp16), where the metadata lists one', () => {
+  const withHalf = ids.filter((id) => readMeta(id).onnx_fp16);
+  it.runIf(withHalf.length === 0)('none listed', () => undefined);
+  describe.each(withHalf)('%s', (id) => {
+    it('loads (sha256 verified), runs on WASM, stays within 1 mm (+ margin) of fp32', async () => {
+      const meta = readMeta(id);
+      const { base, fetch } = diskFetch();
+      const notices: string[] = [];
+      const half = await ActFormerModel.load({ baseUrl: base, id, fetch, backend: 'wasm', allowFp16: true, getOrt: loadOrtWeb, onNotice: (t) => notices.push(t) });
+      const full = await ActFormerModel.load({ baseUrl: base, id, fetch, backend: 'wasm', getOrt: loadOrtWeb });
+      try {
+        expect(notices).toEqual([]);
+        expect(half.fp16).toBe(true);
+        expect(half.sizeBytes).toBe(meta.onnx_fp16!.bytes);
+        expect(half.sizeBytes).toBeLessThan(full.sizeBytes);
+        const a = (await half.generate(0, 42, 2)).motion.joints;
+        const b = (await full.generate(0, 42, 2)).motion.joints;
+        expect(allFinite(a)).toBe(true);
+        expect(maxAbsDiff(a, b)).toBeLessThanOrEqual(Math.max(1.5e-3, 2 * (meta.onnx_fp16!.max_abs_diff_m ?? 0)));
+      } finally {
+        await half.dispose();
+        await full.dispose();
+      }
+    });
+  });
+  it.runIf(withHalf.length > 0)('a broken fp16 file falls back to fp32 with a notice', async () => {
+    const id = withHalf[0];
+    const meta = readMeta(id);
+    const good = diskFetch();
+    const fetch = (async (input: RequestInfo | URL, init?: RequestInit) =>
+      String(input).endsWith(meta.onnx_fp16!.file) ? new Response('gone', { status: 404 }) : good.fetch(input, init)) as typeof globalThis.fetch;
+    const notices: string[] = [];
+    const m = await ActFormerModel.load({ baseUrl: good.base, id, fetch, backend: 'wasm', allowFp16: true, getOrt: loadOrtWeb, onNotice: (t) => notices.push(t) });
+    expect(m.fp16).toBe(false);
+    expect(notices.join()).toMatch(/fp16.*fp32/);
+    await m.dispose();
+  });
+});
+
 describe('load errors', () => {
   const id = ids[0];
   const good = diskFetch();

@@ -68,6 +68,15 @@ describe('tests/fixtures/noise-golden.json (written by the Python export)', () =
       }
     }
   });
+  it.skipIf(!present)('matches the batch case (seed wrap-around, channel-major layout)', () => {
+    const doc = JSON.parse(readFileSync(path, 'utf8')) as { batch_case?: { seed: number; batch: number; latent_size: number; frames: number; noise: number[][][] } };
+    const bc = doc.batch_case;
+    if (!bc) return;
+    const got = seededNoise(bc.seed, bc.batch, bc.latent_size, bc.frames);
+    const want = bc.noise.flat(2);
+    expect(got.length).toBe(want.length);
+    want.forEach((v, i) => expect(Math.abs(got[i] - v), `value ${i}`).toBeLessThanOrEqual(1e-7));
+  });
   it.runIf(!present)('is not there yet (skipped until `python -m actformer.export` writes it)', () => {
     console.warn(`noise golden fixture missing: ${path}`);
   });

@@ -297,7 +297,8 @@ def build_bandai_1p(src, out):
 def _ntu(persons):
     def build(src, out):
         from .ntu import build_ntu_dataset  # written separately; imported only when asked for
-        return build_ntu_dataset(src, out, persons)
+        build_ntu_dataset(src, out, persons)  # writes `out`; returns the spec dict
+        return out
     return build
 
 

@@ -10,6 +10,9 @@ point: Bandai hands and head top) an extrapolation `pos[base] + R_world[base] @ 
 vector in that joint's local frame, in metres. The local axes were read off the data: Bandai's
 hand bone runs along local +x (left) / -x (right) and its thumb side along local +z / -z.
 Kinect-like hand points: palm ("Hand") ~4.5 cm past the wrist, hand tip ~15 cm, thumb ~5 cm.
+Spine choices: SpineMid = mean(abdomen, chest) (Daz), Spine (MB), mean(Spine, Chest) (Bandai);
+SpineShoulder = the neck base; Foot = the toe End Site (Daz) or the toe-base joint (MB, Bandai).
+All three files are right-handed and Y up, so named left joints land on the person's left.
 """
 import numpy as np
 

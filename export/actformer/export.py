@@ -1,0 +1,211 @@
+"""Export a trained generator to the browser contract (docs/contract.md).
+
+    python -m actformer.export --checkpoint CKPT --out public/models/ID [--title T] [--evaluation results.json]
+
+Writes ID.onnx (one file, opset 17, spectral norm folded, FK inside), ID.fp16.onnx when its joints
+stay within 1 mm of fp32, ID.json (metadata), tests/fixtures/ID-golden.json and the shared
+tests/fixtures/noise-golden.json, and adds ID to public/models/manifest.json. onnxruntime is checked
+against PyTorch before anything is written; every file is written to a temporary name then renamed.
+"""
+import argparse
+import copy
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .layers import fold_spectral_norm
+from .noise import mulberry32, normals, seeded_noise
+from .sampling import JointsModel, meta_from_checkpoint
+from .skeleton import JOINT_NAMES, PARENTS
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+OPSET = 17
+PARITY_TOL_M = 1e-4
+FP16_TOL_M = 1e-3
+NOISE_SPEC = ("i.i.d. standard normal [B, Z, T]; sample b uses seed (s + b) mod 2^32; mulberry32 uint32 stream; "
+              "u = (x + 0.5) / 2^32; Box-Muller pairs r = sqrt(-2 ln u1), n0 = r cos(2 pi u2), n1 = r sin(2 pi u2) "
+              "in float64 then float32; filled row-major noise[b, c, t] = deviate c*T + t")
+
+
+class ExportError(RuntimeError):
+    pass
+
+
+def _write_atomic(path: Path, data: bytes):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _json_bytes(obj):
+    return (json.dumps(obj, indent=1) + "\n").encode()
+
+
+def sha256_bytes(data: bytes):
+    return hashlib.sha256(data).hexdigest()
+
+
+def inference_generator(ckpt, cfg, use_ema=True):
+    """EMA generator when the checkpoint has one, else the trained one with spectral norm folded."""
+    from .train import load_generator
+    gen, _, _ = load_generator(ckpt["_path"], use_ema=use_ema)
+    gen = copy.deepcopy(gen).eval()
+    return fold_spectral_norm(gen)
+
+
+def onnx_bytes(model: torch.nn.Module, persons, latent, frames):
+    import io
+    buf = io.BytesIO()
+    cls = torch.zeros(2, dtype=torch.int64)
+    noise = torch.zeros(2, latent, frames)
+    torch.onnx.export(model, (cls, noise), buf, input_names=["class_id", "noise"], output_names=["joints"],
+                      dynamic_axes={"class_id": {0: "B"}, "noise": {0: "B"}, "joints": {0: "B"}},
+                      opset_version=OPSET, dynamo=False, do_constant_folding=True)
+    return buf.getvalue()
+
+
+def to_fp16(data: bytes):
+    import onnx
+    from onnxruntime.transformers.float16 import convert_float_to_float16
+    model = onnx.load_from_string(data)
+    half = convert_float_to_float16(model, keep_io_types=True)
+    return half.SerializeToString()
+
+
+def ort_run(data: bytes, class_id, noise):
+    import onnxruntime as ort
+    sess = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
+    return sess.run(["joints"], {"class_id": class_id, "noise": noise})[0]
+
+
+def golden_cases(num_classes, count=3):
+    classes = sorted({0, num_classes // 2, num_classes - 1})
+    seeds = [0, 42, 4294967295]
+    return [(classes[i % len(classes)], seeds[i % len(seeds)]) for i in range(count)]
+
+
+def noise_golden():
+    seeds = [0, 1, 42, 123456789, 4294967295]
+    return {
+        "prng": "mulberry32", "transform": "box-muller",
+        "cases": [{"seed": s,
+                   "uint32": [v for v, _ in zip(mulberry32(s), range(8))],
+                   "normals": [float(v) for v in normals(s, 16)]} for s in seeds],
+        "batch_case": {"seed": 4294967294, "batch": 3, "latent_size": 2, "frames": 3,
+                       "noise": seeded_noise(4294967294, 3, 2, 3).tolist()},
+    }
+
+
+def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=None, manifest=None, fp16=True,
+           use_ema=True, quiet=False):
+    from .train import load_checkpoint
+    from .config import from_dict
+    log = (lambda *a: None) if quiet else (lambda *a: print("[export]", *a, file=sys.stderr))
+    ckpt = load_checkpoint(checkpoint)
+    ckpt["_path"] = checkpoint
+    cfg = from_dict(ckpt["config"], where=f"{checkpoint}: config")
+    m = cfg.model
+    out_prefix = Path(out_prefix)
+    model_id = out_prefix.name
+    fixtures_dir = Path(fixtures_dir or REPO_ROOT / "tests" / "fixtures")
+    manifest = Path(manifest or out_prefix.parent / "manifest.json")
+    base_meta = meta_from_checkpoint(ckpt, cfg)
+    gen = inference_generator(ckpt, cfg, use_ema=use_ema)
+    model = JointsModel(gen, base_meta["limb_lengths"]).eval()
+
+    data = onnx_bytes(model, m.persons, m.latent_size, m.frames)
+    import onnx
+    onnx.checker.check_model(onnx.load_from_string(data))
+    log(f"{model_id}.onnx: {len(data) / 1e6:.2f} MB")
+
+    # Parity: onnxruntime against PyTorch on the golden cases (and a batch of them at once).
+    cases = golden_cases(m.num_classes)
+    cls = np.array([c for c, _ in cases], dtype=np.int64)
+    noise = np.concatenate([seeded_noise(s, 1, m.latent_size, m.frames) for _, s in cases])
+    with torch.no_grad():
+        ref = model(torch.from_numpy(cls), torch.from_numpy(noise)).numpy()
+    got = ort_run(data, cls, noise)
+    diff = float(np.abs(ref - got).max())
+    if not np.isfinite(ref).all() or diff > PARITY_TOL_M:
+        raise ExportError(f"onnxruntime differs from PyTorch by {diff:.2e} m (> {PARITY_TOL_M}); nothing written")
+    log(f"onnxruntime vs PyTorch: max |diff| = {diff:.2e} m")
+
+    half = None
+    if fp16:
+        half = to_fp16(data)
+        hdiff = float(np.abs(ort_run(half, cls, noise) - got).max())
+        log(f"fp16 weights: {len(half) / 1e6:.2f} MB, max |diff| vs fp32 = {hdiff * 1000:.3f} mm")
+        if hdiff > FP16_TOL_M:
+            log("fp16 model exceeds 1 mm: not shipped")
+            half = None
+
+    dmeta = (ckpt.get("dataset") or {}).get("meta") or {}
+    meta = {
+        "id": model_id,
+        "title": title or model_id,
+        "persons": m.persons, "frames": m.frames, "fps": int(dmeta.get("fps", 30)), "latent_size": m.latent_size,
+        "noise": {"prng": "mulberry32", "transform": "box-muller", "shape": ["B", m.latent_size, m.frames], "spec": NOISE_SPEC},
+        "classes": base_meta["classes"],
+        "joints": [{"index": i, "name": n, "parent": PARENTS[i]} for i, n in enumerate(JOINT_NAMES)],
+        "limb_lengths": [round(float(v), 6) for v in base_meta["limb_lengths"]],
+        "dataset": {"name": dmeta.get("dataset", (ckpt.get("dataset") or {}).get("name", "")),
+                    "sha256": (ckpt.get("dataset") or {}).get("sha256", ""),
+                    "licence": dmeta.get("licence", ""), "attribution": dmeta.get("attribution", "")},
+        "training": {"steps": int(ckpt["step"]), "wall_time_s": round(float(ckpt.get("wall_time", 0.0)), 1),
+                     "hardware": ckpt.get("hardware", ""), "ema": bool(use_ema and ckpt.get("G_ema") is not None),
+                     "config": cfg.name},
+        "evaluation": evaluation or {},
+        "onnx": {"file": f"{model_id}.onnx", "bytes": len(data), "sha256": sha256_bytes(data), "opset": OPSET},
+    }
+    if half is not None:
+        meta["onnx_fp16"] = {"file": f"{model_id}.fp16.onnx", "bytes": len(half), "sha256": sha256_bytes(half),
+                             "max_abs_diff_m": round(hdiff, 7)}
+    golden = {"id": model_id, "tolerance_m": PARITY_TOL_M,
+              "cases": [{"class_id": int(c), "seed": int(s), "joints": np.round(got[i], 6).tolist()} for i, (c, s) in enumerate(cases)]}
+
+    _write_atomic(out_prefix.with_suffix(".onnx"), data)
+    fp16_path = out_prefix.with_name(f"{model_id}.fp16.onnx")
+    if half is not None:
+        _write_atomic(fp16_path, half)
+    elif fp16_path.exists():
+        fp16_path.unlink()
+    _write_atomic(out_prefix.with_suffix(".json"), _json_bytes(meta))
+    _write_atomic(fixtures_dir / f"{model_id}-golden.json", json.dumps(golden, separators=(",", ":")).encode())
+    _write_atomic(fixtures_dir / "noise-golden.json", _json_bytes(noise_golden()))
+    ids = json.loads(manifest.read_text()).get("models", []) if manifest.exists() else []
+    if model_id not in ids:
+        ids.append(model_id)
+    _write_atomic(manifest, _json_bytes({"models": ids}))
+    log(f"wrote {out_prefix}.onnx/.json, {fixtures_dir / (model_id + '-golden.json')}, manifest {manifest}")
+    return meta
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--checkpoint", required=True, help="training checkpoint or snapshot (.pt)")
+    ap.add_argument("--out", required=True, help="output prefix, e.g. public/models/cmu-2p")
+    ap.add_argument("--title")
+    ap.add_argument("--evaluation", help="JSON written by actformer.evaluate, embedded in the metadata")
+    ap.add_argument("--fixtures", help="folder for golden fixtures (default tests/fixtures)")
+    ap.add_argument("--no-fp16", action="store_true")
+    ap.add_argument("--no-ema", action="store_true", help="export the trained generator instead of its EMA")
+    args = ap.parse_args(argv)
+    evaluation = None
+    if args.evaluation:
+        evaluation = json.loads(Path(args.evaluation).read_text())
+    try:
+        export(args.checkpoint, args.out, args.title, evaluation, args.fixtures, fp16=not args.no_fp16, use_ema=not args.no_ema)
+    except (ExportError, FileNotFoundError, ValueError) as e:
+        print(f"[export] error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

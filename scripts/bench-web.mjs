@@ -1,0 +1,229 @@
+#!/usr/bin/env node
+/**
+ * `npm run bench` — timings of the browser runtime (a script, not a test):
+ *  1. Node: onnxruntime-web (WASM, 1 thread) vs onnxruntime-node (CPU EP, 1 thread and all cores)
+ *     on the same ONNX file, B = 1 and B = 8: ms per run, ms per sample, ratio, GFLOP/s.
+ *     FLOPs per sample come from an onnxruntime-node profile of the unoptimised graph
+ *     (2·M·K·N for MatMul/Gemm, 2·out·Cin·k for Conv).
+ *  2. Headless Chromium (system binary, --enable-unsafe-webgpu) against `vite preview`:
+ *     WebGPU vs WASM per-run times (B = 1, B = 8), and page-load-to-first-motion.
+ *
+ * Options: --model ID (default: first in the manifest), --runs N (default 10), --no-browser,
+ *          --no-node, --loads N (page loads for first-motion timing, default 3).
+ * onnxruntime-node is a devDependency; install with ONNXRUNTIME_NODE_INSTALL=skip (its CPU
+ * binaries ship in the package; the variable only skips the optional GPU download).
+ */
+import { execFileSync } from 'node:child_process';
+import { createHash } from 'node:crypto';
+import { existsSync, mkdtempSync, readdirSync, readFileSync, rmSync } from 'node:fs';
+import { cpus, tmpdir } from 'node:os';
+import { join, resolve, dirname } from 'node:path';
+import { fileURLToPath } from 'node:url';
+
+const ROOT = resolve(dirname(fileURLToPath(import.meta.url)), '..');
+const args = process.argv.slice(2);
+const opt = (name, dflt) => {
+  const i = args.indexOf(`--${name}`);
+  return i >= 0 && args[i + 1] && !args[i + 1].startsWith('--') ? args[i + 1] : dflt;
+};
+const flag = (name) => args.includes(`--${name}`);
+const PUBLIC = resolve(ROOT, process.env.ACTFORMER_PUBLIC_DIR || 'public');
+const manifest = JSON.parse(readFileSync(join(PUBLIC, 'models/manifest.json'), 'utf8'));
+const MODEL = opt('model', manifest.models[0]);
+const RUNS = Number(opt('runs', 10));
+const LOADS = Number(opt('loads', 3));
+const meta = JSON.parse(readFileSync(join(PUBLIC, `models/${MODEL}.json`), 'utf8'));
+const bytes = readFileSync(join(PUBLIC, 'models', meta.onnx.file));
+if (createHash('sha256').update(bytes).digest('hex') !== meta.onnx.sha256) throw new Error(`${meta.onnx.file}: sha256 mismatch`);
+
+const { seededNoise } = await loadNoise();
+const median = (a) => { const s = [...a].sort((x, y) => x - y); return s.length % 2 ? s[(s.length - 1) >> 1] : (s[s.length / 2 - 1] + s[s.length / 2]) / 2; };
+const fmt = (x, d = 2) => (x === undefined || Number.isNaN(x) ? '—' : x.toFixed(d));
+
+console.log(`ActFormer web bench — model ${MODEL} (${(bytes.length / 1e6).toFixed(2)} MB, P=${meta.persons}, T=${meta.frames}, Z=${meta.latent_size})`);
+console.log(`machine: ${cpus().length} × ${cpus()[0]?.model ?? 'CPU'}, Node ${process.version}\n`);
+
+/** Load src/noise.ts without a TS toolchain at run time: vite's ssrLoadModule. */
+async function loadNoise() {
+  const { createServer } = await import('vite');
+  const server = await createServer({ root: ROOT, logLevel: 'error', server: { middlewareMode: true, hmr: false }, appType: 'custom', optimizeDeps: { noDiscovery: true, include: [] } });
+  try {
+    return await server.ssrLoadModule('/src/noise.ts');
+  } finally {
+    await server.close();
+  }
+}
+
+function feeds(Tensor, batch, seed = 1) {
+  return {
+    class_id: new Tensor('int64', BigInt64Array.from({ length: batch }, () => 0n), [batch]),
+    noise: new Tensor('float32', seededNoise(seed, batch, meta.latent_size, meta.frames), [batch, meta.latent_size, meta.frames]),
+  };
+}
+
+async function timeSession(session, Tensor, batch) {
+  const f = feeds(Tensor, batch);
+  for (let i = 0; i < 2; i++) await session.run(f); // warm-up
+  const ms = [];
+  const budget = performance.now() + 20_000;
+  for (let i = 0; i < RUNS && (i < 3 || performance.now() < budget); i++) {
+    const t = performance.now();
+    await session.run(f);
+    ms.push(performance.now() - t);
+  }
+  return median(ms);
+}
+
+/** FLOPs of one B=1 run from an onnxruntime-node profile of the unoptimised graph. */
+async function flopsPerSample(ortNode) {
+  const dir = mkdtempSync(join(tmpdir(), 'actformer-prof-'));
+  try {
+    const s = await ortNode.InferenceSession.create(bytes, {
+      graphOptimizationLevel: 'disabled', enableProfiling: true, profileFilePrefix: join(dir, 'p'), intraOpNumThreads: 1,
+    });
+    await s.run(feeds(ortNode.Tensor, 1));
+    s.endProfiling();
+    await s.release?.();
+    const file = readdirSync(dir).find((f) => f.endsWith('.json'));
+    if (!file) return { flops: NaN, byOp: {} };
+    const events = JSON.parse(readFileSync(join(dir, file), 'utf8'));
+    const byOp = {};
+    let flops = 0;
+    const seen = new Set();
+    for (const e of events) {
+      if (e.cat !== 'Node' || !e.args?.op_name || !e.name.endsWith('_kernel_time')) continue;
+      const key = e.name;
+      if (seen.has(key)) continue; // one run profiled; dedupe defensively
+      seen.add(key);
+      const shapes = (e.args.input_type_shape ?? []).map((o) => Object.values(o)[0]);
+      const out = (e.args.output_type_shape ?? []).map((o) => Object.values(o)[0])[0] ?? [];
+      const prod = (a) => a.reduce((x, y) => x * y, 1);
+      let f = 0;
+      const op = e.args.op_name;
+      if ((op === 'MatMul' || op === 'FusedMatMul' || op === 'Gemm') && shapes.length >= 2 && out.length >= 2) {
+        const A = shapes[0];
+        const M = out[out.length - 2];
+        const K = A.length >= 2 && A[A.length - 2] === M ? A[A.length - 1] : A[A.length - 2] ?? A[0];
+        f = 2 * prod(out) * K;
+      } else if (op === 'Conv' && shapes.length >= 2) {
+        const W = shapes[1];
+        f = 2 * prod(out) * prod(W.slice(1));
+      }
+      if (f) { flops += f; byOp[op] = (byOp[op] ?? 0) + f; }
+    }
+    return { flops, byOp };
+  } finally {
+    rmSync(dir, { recursive: true, force: true });
+  }
+}
+
+async function nodeBench() {
+  const ortWeb = await import('onnxruntime-web');
+  ortWeb.env.wasm.numThreads = 1;
+  ortWeb.env.logLevel = 'error';
+  let ortNode = null;
+  try {
+    ortNode = (await import('onnxruntime-node')).default ?? (await import('onnxruntime-node'));
+  } catch (e) {
+    console.log(`onnxruntime-node unavailable (${e.message}); install dev dependencies with ONNXRUNTIME_NODE_INSTALL=skip npm ci`);
+  }
+  const { flops, byOp } = ortNode ? await flopsPerSample(ortNode) : { flops: NaN, byOp: {} };
+  if (Number.isFinite(flops)) {
+    console.log(`FLOPs per sample (MatMul/Gemm/Conv, unoptimised graph): ${(flops / 1e9).toFixed(3)} GFLOP  ${Object.entries(byOp).map(([k, v]) => `${k} ${(v / 1e9).toFixed(3)}`).join(', ')}\n`);
+  }
+  const web = await ortWeb.InferenceSession.create(bytes, { executionProviders: ['wasm'], graphOptimizationLevel: 'all' });
+  const rows = [];
+  const nodes = [];
+  if (ortNode) {
+    nodes.push(['onnxruntime-node, 1 thread', await ortNode.InferenceSession.create(bytes, { graphOptimizationLevel: 'all', intraOpNumThreads: 1, interOpNumThreads: 1 })]);
+    nodes.push([`onnxruntime-node, ${cpus().length} threads`, await ortNode.InferenceSession.create(bytes, { graphOptimizationLevel: 'all' })]);
+  }
+  for (const B of [1, 8]) {
+    const wms = await timeSession(web, ortWeb.Tensor, B);
+    rows.push({ runtime: 'onnxruntime-web WASM, 1 thread', B, ms: wms });
+    for (const [name, s] of nodes) rows.push({ runtime: name, B, ms: await timeSession(s, ortNode.Tensor, B), vsWeb: wms });
+  }
+  console.log('Node.js (same ONNX file, fp32):');
+  console.log(`${'runtime'.padEnd(34)} ${'B'.padStart(2)} ${'ms/run'.padStart(9)} ${'ms/sample'.padStart(10)} ${'GFLOP/s'.padStart(8)} ${'web÷node'.padStart(9)}`);
+  for (const r of rows) {
+    const gf = (flops * r.B) / (r.ms / 1000) / 1e9;
+    console.log(`${r.runtime.padEnd(34)} ${String(r.B).padStart(2)} ${fmt(r.ms).padStart(9)} ${fmt(r.ms / r.B).padStart(10)} ${fmt(gf).padStart(8)} ${(r.vsWeb ? `${fmt(r.vsWeb / r.ms)}×` : '').padStart(9)}`);
+  }
+  await web.release();
+  for (const [, s] of nodes) await s.release?.();
+  console.log('');
+  return { flops };
+}
+
+async function browserBench(flops) {
+  if (!existsSync(join(ROOT, 'dist/index.html'))) {
+    console.log('dist/ missing: building…');
+    execFileSync('npx', ['vite', 'build', '--logLevel', 'warn'], { cwd: ROOT, stdio: 'inherit' });
+  }
+  const { launchBrowser, startPreview } = await import('../tests/e2e/lib.mjs');
+  const server = await startPreview();
+  const results = [];
+  try {
+    // Page load → first motion drawn, fresh browser context (empty cache) each time.
+    const plain = await launchBrowser();
+    const loads = [];
+    try {
+      for (let i = 0; i < LOADS; i++) {
+        const ctx = await plain.newContext({ viewport: { width: 1280, height: 800 } });
+        const page = await ctx.newPage();
+        await page.goto(`${server.url}?model=${MODEL}&seed=${i + 1}`);
+        await page.waitForFunction(() => window.__actformer?.firstMotionMs() != null, null, { timeout: 120_000 });
+        loads.push(await page.evaluate(() => ({ first: window.__actformer.firstMotionMs(), backend: window.__actformer.state().backendInUse })));
+        await ctx.close();
+      }
+    } finally {
+      await plain.close();
+    }
+    const firstMs = median(loads.map((l) => l.first));
+    console.log(`Headless Chromium, vite preview on localhost (${server.url}):`);
+    console.log(`page load → first motion drawn: median ${firstMs.toFixed(0)} ms over ${LOADS} cold loads [${loads.map((l) => l.first.toFixed(0)).join(', ')}] (${loads[0]?.backend}; target < 2000 ms)`);
+
+    const gpu = await launchBrowser({ webgpu: true });
+    try {
+      const ctx = await gpu.newContext({ viewport: { width: 960, height: 600 } });
+      const page = await ctx.newPage();
+      await page.goto(`${server.url}?model=${MODEL}&seed=1&backend=webgpu&fp16=0`);
+      await page.waitForFunction(() => window.__actformer?.isReady || window.__actformer?.state().error, null, { timeout: 300_000 });
+      const st = await page.evaluate(() => window.__actformer.state());
+      const runs = Math.max(3, Math.min(RUNS, 5));
+      for (const backend of st.backendInUse === 'webgpu' ? ['webgpu', 'wasm'] : ['wasm']) {
+        if (backend === 'wasm') await page.evaluate(() => window.__actformer.setBackend('wasm'));
+        for (const B of [1, 8]) {
+          const r = await page.evaluate(([b, n]) => window.__actformer.bench(b, n), [B, runs]);
+          results.push({ backend: r.backend, B, ms: median(r.msPerRun.slice(1)), first: r.msPerRun[0] });
+        }
+      }
+      if (st.backendInUse !== 'webgpu') {
+        const why = await page.evaluate(() => window.__actformer.events.filter((e) => e.kind === 'backend').map((e) => e.text).join('; '));
+        console.log(`WebGPU NOT available in headless Chromium here (${why}); only WASM measured.`);
+      } else {
+        const info = await page.evaluate(async () => {
+          const a = await navigator.gpu.requestAdapter();
+          const i = a?.info ?? {};
+          return [i.vendor, i.architecture, i.device, i.description].filter(Boolean).join(' ');
+        });
+        console.log(`WebGPU adapter: ${info || 'unknown'} (SwiftShader = CPU emulation: WebGPU numbers here say nothing about a real GPU)`);
+      }
+      await ctx.close();
+    } finally {
+      await gpu.close();
+    }
+    console.log(`${'backend'.padEnd(8)} ${'B'.padStart(2)} ${'first run'.padStart(10)} ${'ms/run'.padStart(9)} ${'ms/sample'.padStart(10)} ${'GFLOP/s'.padStart(8)}`);
+    for (const r of results) {
+      const gf = (flops * r.B) / (r.ms / 1000) / 1e9;
+      console.log(`${r.backend.padEnd(8)} ${String(r.B).padStart(2)} ${fmt(r.first, 1).padStart(10)} ${fmt(r.ms).padStart(9)} ${fmt(r.ms / r.B).padStart(10)} ${fmt(gf).padStart(8)}`);
+    }
+    const g1 = results.find((r) => r.backend === 'webgpu' && r.B === 1), w1 = results.find((r) => r.backend === 'wasm' && r.B === 1);
+    if (g1 && w1) console.log(`WebGPU ÷ WASM time (B=1): ${(g1.ms / w1.ms).toFixed(2)}×`);
+  } finally {
+    await server.close();
+  }
+}
+
+const { flops } = flag('no-node') ? { flops: NaN } : await nodeBench();
+if (!flag('no-browser')) await browserBench(flops);

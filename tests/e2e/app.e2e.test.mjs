@@ -1,0 +1,299 @@
+/**
+ * Browser tests: the built app (dist/) under `vite preview` on 127.0.0.1, driven through
+ * playwright-core in the system Chromium (headless). Run: `npm run test:e2e` (builds first).
+ * Screenshots go to test-results/. Set E2E_REQUIRE_WEBGPU=1 to fail (not skip) without WebGPU.
+ */
+import assert from 'node:assert/strict';
+import { readFileSync } from 'node:fs';
+import { resolve } from 'node:path';
+import { after, before, describe, it } from 'node:test';
+import { launchBrowser, openApp, resultsDir, ROOT, startPreview } from './lib.mjs';
+
+const publicDir = resolve(ROOT, process.env.ACTFORMER_PUBLIC_DIR || 'public');
+const manifest = JSON.parse(readFileSync(resolve(publicDir, 'models/manifest.json'), 'utf8'));
+const MODEL = manifest.models[0];
+const META = JSON.parse(readFileSync(resolve(publicDir, `models/${MODEL}.json`), 'utf8'));
+const ACTION = META.classes[Math.min(1, META.classes.length - 1)];
+const OUT = resultsDir();
+
+let server;
+let browser;
+
+before(async () => {
+  server = await startPreview();
+  browser = await launchBrowser();
+});
+after(async () => {
+  await browser?.close();
+  await server?.close();
+});
+
+const last = (page) => page.evaluate(() => window.__actformer.last());
+const appState = (page) => page.evaluate(() => window.__actformer.state());
+
+function maxAbsDiff(a, b) {
+  assert.equal(a.length, b.length);
+  let m = 0;
+  for (let i = 0; i < a.length; i++) m = Math.max(m, Math.abs(a[i] - b[i]));
+  return m;
+}
+
+/** Mean/variance of a PNG's luminance, decoded in the page (no PNG library needed). */
+async function pixelStats(page, png) {
+  return page.evaluate(async (b64) => {
+    const blob = await (await fetch(`data:image/png;base64,${b64}`)).blob();
+    const bmp = await createImageBitmap(blob);
+    const c = new OffscreenCanvas(bmp.width, bmp.height);
+    const ctx = c.getContext('2d');
+    ctx.drawImage(bmp, 0, 0);
+    const d = ctx.getImageData(0, 0, bmp.width, bmp.height).data;
+    let s = 0, s2 = 0, n = 0;
+    const colours = new Set();
+    for (let i = 0; i < d.length; i += 4 * 7) {
+      const y = 0.299 * d[i] + 0.587 * d[i + 1] + 0.114 * d[i + 2];
+      s += y; s2 += y * y; n++;
+      colours.add((d[i] >> 4) << 8 | (d[i + 1] >> 4) << 4 | (d[i + 2] >> 4));
+    }
+    const mean = s / n;
+    return { mean, variance: s2 / n - mean * mean, colours: colours.size };
+  }, png.toString('base64'));
+}
+
+describe(`app on WASM (model ${MODEL})`, () => {
+  it('loads, generates the URL’s action and seed, draws a non-blank canvas', async () => {
+    const { page, context, logs } = await openApp(browser, server.url, { query: `?model=${MODEL}&action=${encodeURIComponent(ACTION.name)}&seed=42&backend=wasm` });
+    try {
+      const st = await appState(page);
+      assert.equal(st.error, null, `error shown: ${st.error}\n${logs.join('\n')}`);
+      assert.equal(st.backendInUse, 'wasm');
+      const r = await last(page);
+      assert.deepEqual(r.dims, [1, META.persons, META.frames, 25, 3]);
+      assert.equal(r.classId, ACTION.index);
+      assert.deepEqual(r.seeds, [42]);
+      assert.ok(r.joints.every(Number.isFinite));
+      assert.match(await page.textContent('#status-backend'), /WASM/);
+      assert.match(await page.textContent('#status-time'), /ms/);
+      assert.match(await page.textContent('#credit'), /Motion data/);
+      await page.waitForTimeout(400);
+      const png = await page.locator('#view').screenshot({ path: resolve(OUT, 'e2e-wasm-canvas.png') });
+      await page.screenshot({ path: resolve(OUT, 'e2e-wasm-page.png') });
+      const stats = await pixelStats(page, png);
+      assert.ok(stats.variance > 40 && stats.colours > 20, `canvas looks blank: ${JSON.stringify(stats)}`);
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('picks an action and a seed through the controls; the URL follows and round-trips', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=7&backend=wasm` });
+    try {
+      const target = META.classes[META.classes.length - 1];
+      await page.selectOption('#action', String(target.index));
+      await page.waitForFunction((i) => window.__actformer.last()?.classId === i, target.index);
+      await page.fill('#seed', '123456');
+      await page.press('#seed', 'Enter');
+      await page.waitForFunction(() => window.__actformer.last()?.seeds[0] === 123456);
+      const q = new URL(page.url()).searchParams;
+      assert.equal(q.get('model'), MODEL);
+      assert.equal(q.get('action'), target.name);
+      assert.equal(q.get('seed'), '123456');
+      const before = (await last(page)).joints;
+      await page.reload();
+      await page.waitForFunction(() => window.__actformer?.isReady);
+      const st = await appState(page);
+      assert.equal(st.model, MODEL);
+      assert.equal(st.action, target.index);
+      assert.equal(st.seed, 123456);
+      assert.equal(maxAbsDiff((await last(page)).joints, before), 0, 'same URL → same motion');
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('falls back from unknown model/action and a bad seed with visible notices', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: '?model=no-such-model&action=moonwalk&seed=banana&backend=wasm' });
+    try {
+      const st = await appState(page);
+      assert.equal(st.model, MODEL);
+      assert.equal(st.action, 0);
+      const notices = await page.locator('.notice').allTextContents();
+      const text = notices.join('\n');
+      assert.match(text, /no-such-model/);
+      assert.match(text, /moonwalk/);
+      assert.match(text, /banana/);
+      await page.screenshot({ path: resolve(OUT, 'e2e-notices.png') });
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('reduces an out-of-range seed modulo 2^32 and rejects garbage typed into the seed box', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=4294967297&backend=wasm` });
+    try {
+      assert.equal((await appState(page)).seed, 1);
+      assert.match((await page.locator('.notice').allTextContents()).join('\n'), /reduced/);
+      await page.fill('#seed', '12abc');
+      await page.press('#seed', 'Enter');
+      assert.equal(await page.getAttribute('#seed', 'aria-invalid'), 'true');
+      assert.match(await page.textContent('#seed-msg'), /whole number/);
+      assert.equal((await appState(page)).seed, 1);
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('keyboard: Space pauses, arrows step a frame, R draws a new seed', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=3&backend=wasm` });
+    try {
+      await page.click('#view');
+      await page.keyboard.press('Space');
+      assert.match(await page.getAttribute('#play', 'aria-label'), /Play/);
+      const f0 = await page.evaluate(() => window.__actformer.frame());
+      await page.keyboard.press('ArrowRight');
+      assert.equal(await page.evaluate(() => window.__actformer.frame()), (f0 + 1) % META.frames);
+      await page.keyboard.press('ArrowLeft');
+      assert.equal(await page.evaluate(() => window.__actformer.frame()), f0);
+      await page.keyboard.press('r');
+      await page.waitForFunction(() => window.__actformer.last()?.seeds[0] !== 3);
+      assert.notEqual((await appState(page)).seed, 3);
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('variations: N seeds in one batched run equal the single runs', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=4294967294&n=3&backend=wasm` });
+    try {
+      const batch = await last(page);
+      assert.equal(batch.dims[0], 3);
+      assert.deepEqual(batch.seeds, [4294967294, 4294967295, 0]);
+      assert.equal(await page.locator('.figure-label').count(), 3);
+      await page.screenshot({ path: resolve(OUT, 'e2e-variations.png') });
+      const n = batch.joints.length / 3;
+      await page.evaluate(() => window.__actformer.generate({ variations: 1, seed: 0 }));
+      const single = await last(page);
+      assert.ok(maxAbsDiff(single.joints, batch.joints.slice(2 * n)) <= 1e-5);
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('downloads JSON, NPY, GLB and BVH files that match the shown motion', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=11&backend=wasm` });
+    try {
+      const r = await last(page);
+      const grab = async (selector) => {
+        const [dl] = await Promise.all([page.waitForEvent('download'), page.click(selector)]);
+        const path = resolve(OUT, `download-${dl.suggestedFilename()}`);
+        await dl.saveAs(path);
+        return { name: dl.suggestedFilename(), bytes: readFileSync(path) };
+      };
+      const json = await grab('[data-download="json"]');
+      assert.match(json.name, new RegExp(`^${MODEL}_.*_seed11\\.json$`));
+      const doc = JSON.parse(json.bytes.toString('utf8'));
+      assert.equal(doc.seed, 11);
+      assert.ok(maxAbsDiff(doc.joints.flat(3), r.joints) <= 1e-6);
+      const npy = await grab('[data-download="npy"]');
+      assert.equal(npy.bytes.subarray(1, 6).toString('latin1'), 'NUMPY');
+      const glb = await grab('[data-download="glb"]');
+      assert.equal(glb.bytes.subarray(0, 4).toString('latin1'), 'glTF');
+      const bvh = await grab('[data-download="bvh"][data-person="0"]');
+      assert.ok(bvh.bytes.toString('utf8').startsWith('HIERARCHY\nROOT '));
+      assert.equal(await page.locator('[data-download="bvh"]').count(), META.persons);
+    } finally {
+      await context.close();
+    }
+  });
+
+  for (const [label, route] of [
+    ['missing (404)', (r) => r.fulfill({ status: 404, body: 'not found' })],
+    ['corrupt (sha256 mismatch)', async (r) => {
+      const res = await r.fetch();
+      const body = Buffer.from(await res.body());
+      body[body.length >> 1] ^= 0xff;
+      await r.fulfill({ response: res, body });
+    }],
+  ]) {
+    it(`a ${label} model file shows an error with Retry; the page stays usable`, async () => {
+      const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+      const page = await context.newPage();
+      let broken = true;
+      // Break the fp32 file and the optional fp16 one (the app falls back from fp16 to fp32).
+      const files = new RegExp(`/models/(${[META.onnx.file, META.onnx_fp16?.file].filter(Boolean).map((f) => f.replace(/[.*+?^${}()|[\]\\]/g, '\\$&')).join('|')})$`);
+      await page.route(files, (r) => (broken ? route(r) : r.continue()));
+      try {
+        await page.goto(`${server.url}?model=${MODEL}&backend=wasm`);
+        await page.waitForSelector('#error:not([hidden])', { timeout: 60_000 });
+        const msg = await page.textContent('#error-text');
+        assert.match(msg, label.startsWith('missing') ? /missing/ : /sha256/);
+        await page.screenshot({ path: resolve(OUT, `e2e-error-${label.split(' ')[0]}.png`) });
+        assert.equal(await page.isEnabled('#model'), true);
+        broken = false;
+        await page.click('#retry');
+        await page.waitForFunction(() => window.__actformer.last() !== null, null, { timeout: 60_000 });
+        assert.equal(await page.isHidden('#error'), true);
+      } finally {
+        await context.close();
+      }
+    });
+  }
+
+  it('every model in the manifest loads and generates in the page', { skip: manifest.models.length < 2 && 'only one model' }, async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&backend=wasm` });
+    try {
+      for (const id of manifest.models.slice(1)) {
+        await page.selectOption('#model', id);
+        await page.waitForFunction((m) => window.__actformer.last()?.modelId === m, id, { timeout: 60_000 });
+        assert.equal((await appState(page)).error, null);
+      }
+    } finally {
+      await context.close();
+    }
+  });
+});
+
+describe('WebGPU (headless Chromium with --enable-unsafe-webgpu)', () => {
+  let gpuBrowser;
+  before(async () => { gpuBrowser = await launchBrowser({ webgpu: true }); });
+  after(async () => { await gpuBrowser?.close(); });
+
+  it('generates on WebGPU and matches WASM (B = 1)', async (t) => {
+    const q = `?model=${MODEL}&action=${encodeURIComponent(ACTION.name)}&seed=2024&fp16=0`;
+    const { page, context, logs } = await openApp(gpuBrowser, server.url, { query: `${q}&backend=webgpu`, timeout: 240_000 });
+    try {
+      const st = await appState(page);
+      if (st.backendInUse !== 'webgpu') {
+        const why = (await page.evaluate(() => window.__actformer.events.filter((e) => e.kind === 'backend').map((e) => e.text))).join('; ');
+        const msg = `WebGPU is NOT available in this headless Chromium (${why || 'no reason logged'}); the WebGPU check did not run.`;
+        console.warn(`\n*** ${msg}\n`);
+        if (process.env.E2E_REQUIRE_WEBGPU === '1') assert.fail(msg);
+        t.skip(msg);
+        return;
+      }
+      assert.match(await page.textContent('#status-backend'), /WebGPU/);
+      const gpu = await last(page);
+      assert.equal(gpu.backend, 'webgpu');
+      await page.locator('#view').screenshot({ path: resolve(OUT, 'e2e-webgpu-canvas.png') });
+      await page.evaluate(() => window.__actformer.setBackend('wasm'));
+      await page.evaluate(() => window.__actformer.generate());
+      const cpu = await last(page);
+      assert.equal(cpu.backend, 'wasm');
+      const diff = maxAbsDiff(gpu.joints, cpu.joints);
+      console.log(`WebGPU vs WASM max |Δ| = ${diff.toExponential(2)} m (WebGPU run ${gpu.runMs.toFixed(1)} ms, WASM ${cpu.runMs.toFixed(1)} ms)`);
+      assert.ok(diff <= 1e-3, `WebGPU and WASM joints differ by ${diff} m\n${logs.join('\n')}`);
+
+      // A lost WebGPU device: the next generation runs on WASM and the page says so.
+      await page.evaluate(() => window.__actformer.setBackend('webgpu'));
+      assert.equal((await appState(page)).backendInUse, 'webgpu');
+      assert.equal(await page.evaluate(() => window.__actformer.loseWebGpuDevice()), true);
+      await page.evaluate(() => window.__actformer.generate({ seed: 2025 }));
+      const after = await last(page);
+      assert.equal(after.backend, 'wasm');
+      assert.match((await page.locator('.notice').allTextContents()).join('\n'), /WebAssembly|WASM/);
+      assert.match(await page.textContent('#status-backend'), /WASM/);
+      await page.screenshot({ path: resolve(OUT, 'e2e-webgpu-lost.png') });
+    } finally {
+      await context.close();
+    }
+  });
+});

@@ -1,0 +1,116 @@
+/** Framework-free app logic: URL state, playback clock, skeleton from metadata, SHA-256 fallback. */
+import { createHash } from 'node:crypto';
+import { describe, expect, it } from 'vitest';
+import { Player } from '../../src/player';
+import { sha256js } from '../../src/sha256';
+import { NTU_PARENTS, NTU_SKELETON, skeletonFromMeta } from '../../src/skeleton';
+import {
+  readParams, resolveAction, resolveBackend, resolveModel, resolveSeed, resolveVariations, writeParams, type AppState,
+} from '../../src/state';
+
+const classes = [
+  { index: 0, name: 'handshake', label: 'Handshake' },
+  { index: 1, name: 'hug', label: 'Hug' },
+  { index: 2, name: 'punch', label: 'Punch / slap' },
+];
+
+describe('URL state', () => {
+  it('round-trips model, action (by name), seed, variations and backend', () => {
+    const s: AppState = { model: 'cmu-2p', action: 2, seed: 4294967295, variations: 4, backend: 'wasm', fp16: false };
+    const q = writeParams(s, classes);
+    expect(q).toBe('?model=cmu-2p&action=punch&seed=4294967295&n=4&backend=wasm&fp16=0');
+    const p = readParams(q);
+    expect(resolveModel(p.model, ['x', 'cmu-2p'], 'x')).toEqual({ value: 'cmu-2p' });
+    expect(resolveAction(p.action, classes)).toEqual({ value: 2 });
+    expect(resolveSeed(p.seed, () => 0)).toEqual({ value: 4294967295, notice: undefined });
+    expect(resolveVariations(p.n)).toEqual({ value: 4 });
+    expect(resolveBackend(p.backend)).toEqual({ value: 'wasm' });
+    expect(writeParams({ ...s, variations: 1, backend: 'auto', fp16: true }, classes)).toBe('?model=cmu-2p&action=punch&seed=4294967295');
+  });
+  it('accepts an action index or label too', () => {
+    expect(resolveAction('1', classes).value).toBe(1);
+    expect(resolveAction('punch / slap', classes).value).toBe(2);
+    expect(resolveAction('HUG', classes).value).toBe(1);
+  });
+  it('falls back with a notice for unknown values', () => {
+    expect(resolveModel('nope', ['a', 'b'], 'a')).toMatchObject({ value: 'a', notice: expect.stringMatching(/nope.*a/) });
+    expect(resolveAction('moonwalk', classes)).toMatchObject({ value: 0, notice: expect.stringMatching(/moonwalk.*Handshake/) });
+    expect(resolveAction('7', classes)).toMatchObject({ value: 0, notice: expect.any(String) });
+    expect(resolveSeed('x1', () => 5)).toMatchObject({ value: 5, notice: expect.stringMatching(/whole number.*5/) });
+    expect(resolveSeed('4294967296', () => 5)).toMatchObject({ value: 0, notice: expect.stringMatching(/reduced/) });
+    expect(resolveVariations('12')).toMatchObject({ value: 8, notice: expect.any(String) });
+    expect(resolveVariations('abc')).toMatchObject({ value: 1, notice: expect.any(String) });
+    expect(resolveBackend('cuda')).toMatchObject({ value: 'auto', notice: expect.any(String) });
+  });
+  it('missing parameters take defaults without notices', () => {
+    const p = readParams('');
+    expect(resolveModel(p.model, ['a'], 'a')).toEqual({ value: 'a' });
+    expect(resolveAction(p.action, classes)).toEqual({ value: 0 });
+    expect(resolveSeed(p.seed, () => 9)).toEqual({ value: 9 });
+  });
+});
+
+describe('Player', () => {
+  it('advances at fps × speed and loops', () => {
+    const p = new Player();
+    p.setClip(60, 30);
+    p.tick(0.25); p.tick(0.25);
+    expect(p.frame).toBe(15);
+    p.tick(5); // a long stall (background tab) advances at most 0.25 s
+    expect(p.frame).toBe(22);
+    p.seek(15);
+    p.speed = 2;
+    p.tick(0.25);
+    expect(p.frame).toBe(30);
+    p.tick(0.25); p.tick(0.25);
+    expect(p.frame).toBe(0); // 60 frames → wrapped
+  });
+  it('stops at the last frame without loop; toggling restarts', () => {
+    const p = new Player();
+    p.setClip(10, 30);
+    p.loop = false;
+    p.tick(0.25); p.tick(0.25);
+    expect(p.frame).toBe(9);
+    expect(p.playing).toBe(false);
+    p.toggle();
+    expect(p.frame).toBe(0);
+    expect(p.playing).toBe(true);
+  });
+  it('steps and seeks within range, pausing', () => {
+    const p = new Player();
+    p.setClip(10, 30);
+    p.step(-1);
+    expect(p.frame).toBe(9);
+    expect(p.playing).toBe(false);
+    p.loop = false;
+    p.step(5);
+    expect(p.frame).toBe(9);
+    p.seek(-3);
+    expect(p.frame).toBe(0);
+  });
+});
+
+describe('skeleton', () => {
+  it('NTU-25 parents match export/actformer/skeleton.py', () => {
+    expect(NTU_PARENTS).toEqual(NTU_SKELETON.parents);
+    expect(NTU_SKELETON.parents).toEqual([-1, 0, 20, 2, 20, 4, 5, 6, 20, 8, 9, 10, 0, 12, 13, 14, 0, 16, 17, 18, 1, 7, 7, 11, 11]);
+    expect(NTU_SKELETON.edges).toHaveLength(24);
+    expect(NTU_SKELETON.fkOrder[0]).toBe(0);
+    const pos = new Map(NTU_SKELETON.fkOrder.map((j, i) => [j, i]));
+    for (const [p, c] of NTU_SKELETON.edges) expect(pos.get(p)!).toBeLessThan(pos.get(c)!);
+    expect(NTU_SKELETON.side[4]).toBe('left');
+    expect(NTU_SKELETON.side[8]).toBe('right');
+  });
+  it('rejects malformed joint lists', () => {
+    expect(() => skeletonFromMeta([{ index: 0, name: 'a', parent: -1 }, { index: 1, name: 'b', parent: -1 }])).toThrow(/one root/);
+    expect(() => skeletonFromMeta([{ index: 0, name: 'a', parent: 1 }, { index: 1, name: 'b', parent: 0 }])).toThrow();
+  });
+});
+
+describe('sha256 (pure-JS fallback for non-secure contexts)', () => {
+  it.each([0, 1, 55, 56, 63, 64, 65, 1000, 100_003])('matches node:crypto for %i bytes', (n) => {
+    const data = new Uint8Array(n).map((_, i) => (i * 31 + 7) & 255);
+    const hex = Buffer.from(sha256js(data)).toString('hex');
+    expect(hex).toBe(createHash('sha256').update(data).digest('hex'));
+  });
+});
