@@ -222,8 +222,9 @@ export function buildRigHierarchy(sk: Skeleton, lengths: ArrayLike<number>): Rig
 }
 
 /**
- * Rig of one person of one sample: rest offsets from the metadata limb lengths (or the mean
- * measured lengths), rotations aiming every bone at the generated joint positions.
+ * Rig of one person of one sample: rest offsets from the bone lengths measured on this motion
+ * (their mean over frames; or `limbLengths` when given), rotations aiming every bone at the
+ * generated joint positions — directions are exact, positions as exact as the bones are rigid.
  */
 export function buildRig(motion: Motion, sk: Skeleton, person: number, sample = 0, limbLengths?: ArrayLike<number>): Rig {
   const J = motion.numJoints, T = motion.frames;

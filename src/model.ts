@@ -59,7 +59,13 @@ export interface Progress {
   fraction: number;
 }
 
-export interface BackendEvent { from: Backend | null; to: Backend; reason: string }
+export interface BackendEvent {
+  from: Backend | null;
+  to: Backend;
+  reason: string;
+  /** initial: chosen at load; requested: setBackend(); fallback: WebGPU failed or its device was lost. */
+  cause: 'initial' | 'requested' | 'fallback';
+}
 
 export interface LoadOptions {
   /** Folder URL holding `<id>.json` and the ONNX files (e.g. `./models/`). */
@@ -298,7 +304,7 @@ export class ActFormerModel {
     const { ort, session, backend, reason } = await openSession(bytes, opts);
     const model = new ActFormerModel(meta, bytes, ort, session, backend, reason, file, opts);
     if (backend === 'webgpu') model.watchDevice();
-    opts.onBackendChange?.({ from: null, to: backend, reason });
+    opts.onBackendChange?.({ from: null, to: backend, reason, cause: 'initial' });
     report('session', bytes.length, bytes.length, 1);
     return model;
   }
@@ -320,7 +326,7 @@ export class ActFormerModel {
       await this.session.release().catch(() => undefined);
       Object.assign(this, { ort, session, backend, backendReason: reason, deviceLost: null });
       if (backend === 'webgpu') this.watchDevice();
-      this.opts.onBackendChange?.({ from, to: backend, reason });
+      this.opts.onBackendChange?.({ from, to: backend, reason, cause: 'requested' });
       return backend;
     });
     this.queue = job.catch(() => undefined);
@@ -402,7 +408,7 @@ export class ActFormerModel {
     const { ort, session } = await openSession(this.bytes, { ...this.opts, backend: 'wasm' });
     await this.session.release().catch(() => undefined);
     Object.assign(this, { ort, session, backend: 'wasm' as Backend, backendReason: reason, deviceLost: null });
-    this.opts.onBackendChange?.({ from, to: 'wasm', reason });
+    this.opts.onBackendChange?.({ from, to: 'wasm', reason, cause: 'fallback' });
   }
 
   private watchDevice(): void {
@@ -413,7 +419,13 @@ export class ActFormerModel {
         const info = await device?.lost;
         if (info && this.session === session && this.backend === 'webgpu' && !this.disposed) {
           this.deviceLost = info.message || info.reason || 'unknown reason';
-          this.opts.onBackendChange?.({ from: 'webgpu', to: 'webgpu', reason: `WebGPU device lost (${this.deviceLost}); the next run uses WASM` });
+          // Switch now (queued behind any run in flight) so the page can say so at once.
+          const job = this.queue.then(async () => {
+            if (this.backend === 'webgpu' && this.deviceLost && !this.disposed) {
+              await this.fallBackToWasm(`the WebGPU device was lost (${this.deviceLost})`);
+            }
+          });
+          this.queue = job.catch(() => undefined);
         }
       } catch {
         /* no device to watch */

@@ -52,6 +52,9 @@ export class MotionRenderer {
   readonly camera: THREE.PerspectiveCamera;
   readonly controls: OrbitControls;
   private sun: THREE.DirectionalLight;
+  private floor: THREE.Mesh;
+  private grid = new THREE.Group();
+  private gridHalf = 0;
   private joints: THREE.InstancedMesh;
   private limbs: THREE.InstancedMesh;
   private capacityFigures = 0;
@@ -101,7 +104,7 @@ export class MotionRenderer {
 
     const bg = new THREE.Color('#1b2130');
     this.scene.background = bg;
-    this.scene.fog = new THREE.Fog(bg, 12, 32);
+    this.scene.fog = new THREE.Fog(bg, 12, 36);
 
     this.camera = new THREE.PerspectiveCamera(40, 1, 0.05, 200);
     this.camera.position.set(2.5, 1.8, 4.5);
@@ -128,25 +131,18 @@ export class MotionRenderer {
     rim.position.set(-4, 3, -5);
     this.scene.add(rim);
 
-    // Ground: matte floor receiving shadows, 1 m grid with 0.25 m sub-grid.
-    const floor = new THREE.Mesh(
-      new THREE.CircleGeometry(40, 64).rotateX(-Math.PI / 2),
-      new THREE.MeshStandardMaterial({ color: '#161b26', roughness: 0.92, metalness: 0 }),
+    // Ground: matte floor receiving shadows, 1 m grid with a 0.25 m sub-grid (unlit lines, so they
+    // read on the lit floor as well as in the distance).
+    this.floor = new THREE.Mesh(
+      new THREE.CircleGeometry(1, 96).rotateX(-Math.PI / 2),
+      // Pushed back in depth so the grid lines on it never z-fight (16-bit depth buffers too).
+      new THREE.MeshStandardMaterial({ color: '#10141d', roughness: 0.9, metalness: 0, polygonOffset: true, polygonOffsetFactor: 2, polygonOffsetUnits: 8 }),
     );
-    floor.receiveShadow = true;
-    floor.name = 'floor';
-    this.scene.add(floor);
-    const fine = new THREE.GridHelper(40, 160, '#4b5675', '#4b5675');
-    fine.position.y = 0.001;
-    const coarse = new THREE.GridHelper(40, 40, '#8a9bc6', '#8a9bc6');
-    coarse.position.y = 0.002;
-    for (const g of [fine, coarse]) {
-      const mat = g.material as THREE.Material;
-      mat.transparent = true;
-      mat.opacity = g === fine ? 0.45 : 0.6;
-      mat.depthWrite = false;
-      this.scene.add(g);
-    }
+    this.floor.receiveShadow = true;
+    this.floor.name = 'floor';
+    this.scene.add(this.floor);
+    this.scene.add(this.grid);
+    this.setGround(new THREE.Vector3(), 8);
 
     const jointGeo = new THREE.SphereGeometry(1, 20, 14);
     const limbGeo = new THREE.CylinderGeometry(1, 1, 1, 16, 1, false).translate(0, 0.5, 0);
@@ -291,6 +287,7 @@ export class MotionRenderer {
     }
     this.controls.target.copy(center);
     this.camera.position.copy(center).addScaledVector(back, dist);
+    this.setGround(center, dist);
     this.camera.near = Math.max(0.02, dist / 100);
     this.camera.far = dist * 20 + 50;
     this.camera.updateProjectionMatrix();
@@ -305,6 +302,38 @@ export class MotionRenderer {
     this.sun.target.position.copy(center).setY(0);
     this.sun.position.set(center.x + 3, 8, center.z + 5);
     this.needsLabelUpdate = true;
+  }
+
+  /** Centre the floor and grid under the figures and size them (and the fog) to the view. */
+  private setGround(center: THREE.Vector3, dist: number): void {
+    const half = Math.max(10, Math.ceil(dist * 3));
+    if (half !== this.gridHalf) {
+      this.gridHalf = half;
+      for (const c of [...this.grid.children]) {
+        const g = c as THREE.LineSegments;
+        g.geometry.dispose();
+        (g.material as THREE.Material).dispose();
+        this.grid.remove(g);
+      }
+      const fine = new THREE.GridHelper(half * 2, half * 8, '#5b6789', '#5b6789');
+      const coarse = new THREE.GridHelper(half * 2, half * 2, '#9aabd6', '#9aabd6');
+      fine.position.y = 0.001;
+      coarse.position.y = 0.002;
+      for (const g of [fine, coarse]) {
+        const mat = g.material as THREE.LineBasicMaterial;
+        mat.transparent = true;
+        mat.opacity = g === fine ? 0.22 : 0.42;
+        mat.depthWrite = false;
+        mat.toneMapped = false;
+        this.grid.add(g);
+      }
+      this.floor.scale.setScalar(half * 1.5);
+    }
+    this.grid.position.set(Math.round(center.x), 0, Math.round(center.z));
+    this.floor.position.set(center.x, 0, center.z);
+    const fog = this.scene.fog as THREE.Fog;
+    fog.near = dist * 1.6;
+    fog.far = dist * 4.5;
   }
 
   /** Render one frame (call from the animation loop). */

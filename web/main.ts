@@ -7,7 +7,7 @@ import {
 } from '../src/exporters';
 import {
   ActFormerModel, errorText, formatBytes, loadManifest, loadMeta, ModelLoadError,
-  type Backend, type BackendChoice, type GenerateResult, type ModelMeta, type Progress,
+  type Backend, type BackendChoice, type BackendEvent, type GenerateResult, type ModelMeta, type Progress,
 } from '../src/model';
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
@@ -277,7 +277,7 @@ async function selectModel(id: string): Promise<boolean> {
       baseUrl: MODELS_URL, id, meta, backend: state.backend, allowFp16: state.fp16, signal: abort.signal,
       getOrt, numThreads: numThreads(),
       onProgress: (p) => { if (loadAbort === abort) showProgress(p, fileLabel); },
-      onBackendChange: (e) => onBackendChange(e.from, e.to, e.reason),
+      onBackendChange: (e) => onBackendChange(e),
       onNotice: (text) => { notify(text, 'warn'); fileLabel = meta.onnx.file; },
     });
     if (loadAbort !== abort) { void loaded.dispose(); return false; }
@@ -326,11 +326,10 @@ function useFp16(meta: ModelMeta): boolean {
   return state.fp16 && !!meta.onnx_fp16;
 }
 
-function onBackendChange(from: Backend | null, to: Backend, reason: string) {
-  log('backend', `${from ?? '-'} → ${to}: ${reason}`);
-  if (from === 'webgpu' && to === 'wasm') notify(`Switched to WebAssembly: ${reason}.`, 'warn');
-  else if (from === 'webgpu' && to === 'webgpu') notify(reason, 'warn');
-  else if (from === null && to === 'wasm' && state.backend === 'webgpu') notify(`${reason}.`, 'warn');
+function onBackendChange(e: BackendEvent) {
+  log('backend', `${e.from ?? '-'} → ${e.to} (${e.cause}): ${e.reason}`);
+  if (e.cause === 'fallback') notify(`Switched to WebAssembly: ${e.reason}.`, 'warn');
+  else if (e.cause === 'initial' && e.to === 'wasm' && state.backend === 'webgpu') notify(`${e.reason}.`, 'warn');
   updateStatus();
 }
 
@@ -446,9 +445,9 @@ async function download(kind: string, person = 0) {
     else if (kind === 'npy') downloadBlob(motionToNpy(m, s) as Uint8Array<ArrayBuffer>, `${base}.npy`, 'application/octet-stream');
     else if (kind === 'bvh') {
       const suffix = m.persons > 1 ? `_person${person + 1}` : '';
-      downloadBlob(motionToBvh(m, ctx.skeleton, person, s, { limbLengths: ctx.limbLengths }), `${base}${suffix}.bvh`, 'text/plain');
+      downloadBlob(motionToBvh(m, ctx.skeleton, person, s), `${base}${suffix}.bvh`, 'text/plain');
     } else if (kind === 'glb') {
-      downloadBlob(await motionToGlb(m, ctx.skeleton, s, { limbLengths: ctx.limbLengths, colours: PERSON_COLOURS }), `${base}.glb`, 'model/gltf-binary');
+      downloadBlob(await motionToGlb(m, ctx.skeleton, s, { colours: PERSON_COLOURS }), `${base}.glb`, 'model/gltf-binary');
     }
     log('download', `${kind} ${base}`);
   } catch (e) {
@@ -633,6 +632,8 @@ export interface ActformerHook {
   loseWebGpuDevice: () => Promise<boolean>;
   events: typeof events;
   frame: () => number;
+  /** The three.js view (for debugging from the console). */
+  renderer: () => MotionRenderer | null;
 }
 
 const hook: ActformerHook = {
@@ -677,6 +678,7 @@ const hook: ActformerHook = {
   },
   events,
   frame: () => player.frame,
+  renderer: () => renderer,
 };
 window.__actformer = hook;
 

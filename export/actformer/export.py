@@ -70,12 +70,29 @@ def onnx_bytes(model: torch.nn.Module, persons, latent, frames):
     return buf.getvalue()
 
 
-def to_fp16(data: bytes):
+def to_fp16(data: bytes, min_elements=1024):
+    """Half-size model: large float initialisers stored as fp16 and cast back to fp32 at load, so
+    the arithmetic stays fp32 (full fp16 compute drifts by millimetres through 60 frames of FK)."""
     import onnx
-    from onnxruntime.transformers.float16 import convert_float_to_float16
+    from onnx import helper, numpy_helper, TensorProto
     model = onnx.load_from_string(data)
-    half = convert_float_to_float16(model, keep_io_types=True)
-    return half.SerializeToString()
+    graph = model.graph
+    casts, keep = [], []
+    for init in graph.initializer:
+        if init.data_type == TensorProto.FLOAT and np.prod(init.dims) >= min_elements:
+            arr = numpy_helper.to_array(init).astype(np.float16)
+            half = numpy_helper.from_array(arr, init.name + "__fp16")
+            keep.append(half)
+            casts.append(helper.make_node("Cast", [half.name], [init.name], to=TensorProto.FLOAT, name=init.name + "__cast"))
+        else:
+            keep.append(init)
+    del graph.initializer[:]
+    graph.initializer.extend(keep)
+    nodes = list(graph.node)
+    del graph.node[:]
+    graph.node.extend(casts + nodes)
+    onnx.checker.check_model(model)
+    return model.SerializeToString()
 
 
 def ort_run(data: bytes, class_id, noise):

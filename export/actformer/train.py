@@ -246,6 +246,14 @@ class Trainer:
         atomic_save(self.state(), path)
         return path
 
+    def ranks_in_sync(self):
+        """All ranks hold identical G and D weights (per-tensor float64 sums gathered and compared)."""
+        import torch.distributed as dist
+        sums = torch.stack([p.detach().double().sum() for p in list(self.G.parameters()) + list(self.D.parameters())])
+        gathered = [torch.zeros_like(sums) for _ in range(self.world_size)]
+        dist.all_gather(gathered, sums)
+        return float(max((g - gathered[0]).abs().max() for g in gathered))
+
     def write_log_and_plot(self):
         if self.rank != 0 or not self.history:
             return
@@ -424,7 +432,12 @@ def main(argv=None):
         print(f"[train] {why} at step {trainer.step}; checkpoint {path}", file=sys.stderr)
     if world_size > 1:
         import torch.distributed as dist
+        diff = trainer.ranks_in_sync()
+        if rank == 0:
+            print(f"[train] {world_size} ranks in sync: max |weight-sum diff| = {diff:.3g}", file=sys.stderr)
         dist.destroy_process_group()
+        if diff != 0.0:
+            return 4
     return 0
 
 

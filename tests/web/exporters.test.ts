@@ -102,16 +102,18 @@ describe('NPY', () => {
 });
 
 describe('rig (rotations derived from positions)', () => {
-  it('forward kinematics of the rig reproduces every joint (≤ 1e-5 m)', () => {
+  // Bones are rigid in a rig; the model's are equal to limb_lengths only within 1e-3 m (contract),
+  // so that is the bound here (a synthetic motion with rigid bones is reproduced to float precision).
+  it('forward kinematics of the rig reproduces every joint (≤ 1e-3 m)', () => {
     for (let p = 0; p < motion.persons; p++) {
-      const rig = buildRig(motion, skeleton, p, 0, limbLengths);
+      const rig = buildRig(motion, skeleton, p, 0);
       const rigIndex = skeleton.names.map((n) => rig.joints.findIndex((r) => !r.helper && r.name === n));
       const cache = new Map<number, THREE.Vector3[]>();
       const err = worstJointError((_pp, t, j) => {
         if (!cache.has(t)) cache.set(t, rigPositions(rig, t));
         return cache.get(t)![rigIndex[j]];
       }, motion, 0, [p]);
-      expect(err, source).toBeLessThanOrEqual(1e-5);
+      expect(err, source).toBeLessThanOrEqual(source === 'synthetic motion' ? 1e-5 : 1e-3);
     }
   });
 });
@@ -119,7 +121,7 @@ describe('rig (rotations derived from positions)', () => {
 describe('BVH', () => {
   it('re-read through three.js BVHLoader reproduces the joints (≤ 1 cm), for every person', () => {
     for (let p = 0; p < motion.persons; p++) {
-      const text = motionToBvh(motion, skeleton, p, 0, { limbLengths });
+      const text = motionToBvh(motion, skeleton, p, 0);
       const { skeleton: bvhSkel, clip } = new BVHLoader().parse(text);
       expect(clip.duration).toBeCloseTo((motion.frames - 1) / motion.fps, 5);
       const root = bvhSkel.bones[0];
@@ -156,7 +158,7 @@ describe('BVH', () => {
 describe('glTF binary', () => {
   it('writes a GLB with a skin per person and a skeleton animation', async () => {
     if (typeof (globalThis as { FileReader?: unknown }).FileReader === 'undefined') installFileReader();
-    const glb = new Uint8Array(await motionToGlb(motion, skeleton, 0, { limbLengths }));
+    const glb = new Uint8Array(await motionToGlb(motion, skeleton, 0));
     const dv = new DataView(glb.buffer, glb.byteOffset, glb.byteLength);
     expect(dv.getUint32(0, true)).toBe(0x46546c67); // 'glTF'
     expect(dv.getUint32(4, true)).toBe(2);

@@ -1,0 +1,129 @@
+"""The networks as the paper fixes them: parameter counts, shapes, output normalisation, graphs, GP."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from actformer.config import ConfigError, ModelConfig, from_dict, load_config
+from actformer.discriminator import Discriminator
+from actformer.generator import Generator, motion_to_channels, channels_to_motion, rotation_6d_to_matrix
+from actformer.gp import gp_covariance, gp_sqrt_factors
+from actformer.graph import ntu_pyramid, hop_kernel
+from actformer.summary import count
+
+
+def test_table1_parameter_counts():
+    cfg = load_config("ntu120_2p")
+    assert count(Discriminator(cfg.model)) == 5_174_593
+    assert count(Generator(cfg.model)) == 1_358_075          # T = 60
+    cfg.model.frames = 64
+    assert count(Generator(cfg.model)) == 1_359_675          # T = 64 (Table 1)
+
+
+def test_summary_cli_prints_one_json_line():
+    out = subprocess.run([sys.executable, "-m", "actformer.summary", "ntu120_2p", "--frames", "64"],
+                         capture_output=True, text=True, check=True).stdout.strip().splitlines()
+    assert len(out) == 1
+    info = json.loads(out[0])
+    assert info["generator_params"] == 1_359_675 and info["discriminator_params"] == 5_174_593
+
+
+@pytest.mark.parametrize("persons", [1, 2, 3])
+def test_shapes_and_unit_limbs(persons):
+    cfg = ModelConfig(persons=persons, num_classes=5, embed_dim=40, num_heads=4, depth=1)
+    g, d = Generator(cfg), Discriminator(cfg)
+    assert g.block_kinds == (["T"] if persons == 1 else ["I", "T"])
+    y = torch.tensor([0, 4, 2])
+    out = g(y, torch.randn(3, cfg.latent_size, cfg.frames))
+    assert out.shape == (3, persons, 60, 25, 3)
+    norms = out[..., 1:, :].norm(dim=-1)
+    assert (norms <= 1).all() and (norms > 0.9).all()   # |v| / (|v| + 1e-4): unit up to the epsilon
+    x = motion_to_channels(out)
+    assert x.shape == (3, persons * 3, 25, 60)
+    assert torch.equal(channels_to_motion(x, persons), out)
+    logits = d(x, y)
+    assert logits.shape == (3,) and torch.isfinite(logits).all()
+
+
+def test_persons_interact_only_through_iformer():
+    """With the same latent, persons differ only by their positional embedding; the I-Former makes
+    person 0's motion depend on person 1's tokens."""
+    torch.manual_seed(0)
+    g = Generator(ModelConfig(persons=2, num_classes=2, embed_dim=40, num_heads=4, depth=1)).eval()
+    assert g.block_kinds == ["I", "T"]
+    y, z = torch.tensor([1]), torch.randn(1, 120, 60)
+    base = g(y, z)
+    with torch.no_grad():
+        g.pos_embed[:, 1] += 1.0   # perturb only person 1's embedding
+    moved = g(y, z)
+    assert not torch.allclose(base[:, 0], moved[:, 0])   # person 0 sees person 1
+
+
+def test_skeleton_normalisation_is_exact():
+    from actformer.generator import normalize_skeleton
+    raw = torch.randn(2, 1, 5, 25, 3) * 3
+    out = normalize_skeleton(raw)
+    assert torch.equal(out[..., 0, :], raw[..., 0, :])            # root position untouched
+    t = torch.tanh(raw[..., 1:, :])
+    assert torch.allclose(out[..., 1:, :], t / (t.norm(dim=-1, keepdim=True) + 1e-4))
+    assert torch.allclose(out[..., 1:, :].norm(dim=-1), torch.ones(2, 1, 5, 24), atol=2e-3)
+
+
+def test_smpl_output_is_rotations():
+    cfg = ModelConfig(persons=1, num_classes=2, embed_dim=40, num_heads=4, depth=1, out_normalize="smpl")
+    out = Generator(cfg)(torch.tensor([0]), torch.randn(1, 120, 60))
+    assert out.shape == (1, 1, 60, 3 + 6 * 25)
+    rot = rotation_6d_to_matrix(out[..., 3:].reshape(1, 1, 60, 25, 6))
+    eye = torch.eye(3).expand_as(rot)
+    assert torch.allclose(rot @ rot.transpose(-1, -2), eye, atol=1e-5)
+
+
+def test_coarsened_vertex_sets():
+    levels = ntu_pyramid(4)
+    assert levels[1][1] == [0, 3, 5, 7, 9, 11, 13, 15, 17, 19, 20]
+    assert levels[2][1] == [3, 5, 6, 8, 10]
+    assert levels[3][1] == [4]
+    # every fine joint is within one hop of a kept joint (so K = 2 hop kernels cover all joints)
+    a = hop_kernel(levels[0][0], levels[1][1])
+    assert ((a[0] + a[1]).sum(0) > 0).all()
+
+
+def test_gp_samples_match_kernel():
+    z, t = 4, 60
+    factors = gp_sqrt_factors(z, t)
+    cov = gp_covariance(z, t)
+    assert np.allclose(factors.astype(np.float64) @ factors.transpose(0, 2, 1).astype(np.float64), cov, atol=1e-4)
+    rng = np.random.default_rng(0)
+    eps = rng.standard_normal((20000, z, t)).astype(np.float32)
+    samples = np.einsum("ctk,nck->nct", factors, eps)
+    emp = np.einsum("nci,ncj->cij", samples, samples) / len(samples)
+    assert np.abs(emp - cov).max() < 0.05
+    # channel 0 has the shortest length scale: neighbours decorrelate faster than in the last channel
+    assert cov[0, 0, 5] < cov[-1, 0, 5]
+
+
+def test_generator_shares_latent_across_persons_and_applies_gp():
+    g = Generator(ModelConfig(persons=2, num_classes=1, embed_dim=40, num_heads=4, depth=1))
+    assert g.gp_factors.shape == (120, 60, 60)
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"model": {"persons": 0}}, "model.persons"),
+    ({"model": {"embed_dim": 201}}, "embed_dim"),
+    ({"model": {"colour": 3}}, "unknown key"),
+    ({"train": {"lr_g": "fast"}}, "train.lr_g"),
+    ({"train": {"betas": [0.0, 1.5]}}, "betas"),
+    ({"model": {"out_normalize": "quaternion"}}, "out_normalize"),
+    ({"trian": {}}, "unknown top-level"),
+])
+def test_bad_configs_name_the_key(bad, message):
+    with pytest.raises(ConfigError, match=message):
+        from_dict(bad)
+
+
+def test_missing_config_lists_packaged_ones():
+    with pytest.raises(ConfigError, match="ntu120_2p"):
+        load_config("no_such_config")

@@ -1,0 +1,116 @@
+"""GAN training: one cycle updates both nets, exact resume, snapshots, divergence stop, DDP on CPU."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from actformer import train as T
+from actformer.config import from_dict
+from actformer.data.dataset import load_dataset
+
+SMALL = {"name": "small", "model": {"persons": 2, "num_classes": 2, "embed_dim": 32, "num_heads": 4, "depth": 1},
+         "train": {"batch_size": 4, "checkpoint_every": 1, "ema": 0.9, "seed": 3}}
+
+
+def small_config(tmp_path, data, **train):
+    cfg = {**SMALL, "data": str(data), "train": {**SMALL["train"], **train}}
+    path = tmp_path / "small.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def flat(sd):
+    return {k: v.clone() for k, v in sd.items() if torch.is_tensor(v)}
+
+
+def test_one_cycle_changes_both_nets(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=2)
+    cfg = from_dict({**SMALL, "data": str(data)})
+    tr = T.Trainer(cfg, load_dataset(data), tmp_path / "run")
+    g0, d0 = flat(tr.G.state_dict()), flat(tr.D.state_dict())
+    e0 = flat(tr.G_ema.state_dict())
+    stats = tr.cycle()
+    assert all(np.isfinite(stats[k]) for k in ("loss_d", "loss_g", "d_real", "d_fake"))
+    changed = lambda a, b: any(not torch.equal(a[k], b[k]) for k in a if a[k].is_floating_point())
+    assert changed(g0, flat(tr.G.state_dict()))
+    assert changed(d0, flat(tr.D.state_dict()))
+    assert changed(e0, flat(tr.G_ema.state_dict()))
+
+
+def test_resume_is_bit_exact(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--steps", "4", "--out", str(tmp_path / "a"), "--no-progress"]) == 0
+    assert T.main(["--config", str(cfg), "--steps", "2", "--out", str(tmp_path / "b"), "--no-progress"]) == 0
+    assert T.main(["--config", str(cfg), "--resume", "--steps", "4", "--out", str(tmp_path / "b"), "--no-progress"]) == 0
+    a, b = T.load_checkpoint(tmp_path / "a" / "last.pt"), T.load_checkpoint(tmp_path / "b" / "last.pt")
+    assert a["step"] == b["step"] == 4
+    for key in ("G", "D", "G_ema"):
+        for name, tensor in a[key].items():
+            assert torch.equal(tensor, b[key][name]), f"{key}.{name} differs after resume"
+    assert [h["loss_d"] for h in a["history"]] == [h["loss_d"] for h in b["history"]]
+    assert (tmp_path / "b" / "log.csv").exists() and (tmp_path / "b" / "loss.png").exists()
+
+
+def test_snapshot_is_compact_and_resumable(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=1)
+    cfg = small_config(tmp_path, data)
+    yaml_cfg = yaml.safe_load(cfg.read_text())
+    yaml_cfg["model"]["persons"] = 1
+    cfg.write_text(yaml.safe_dump(yaml_cfg))
+    assert T.main(["--config", str(cfg), "--steps", "2", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    full = T.load_checkpoint(tmp_path / "r" / "last.pt")
+    snap = T.snapshot(full)
+    assert all(v.dtype == torch.float16 for v in snap["G"].values() if v.is_floating_point())
+    T.atomic_save(snap, tmp_path / "snap.pt")
+    assert (tmp_path / "snap.pt").stat().st_size < 0.6 * (tmp_path / "r" / "last.pt").stat().st_size
+    assert T.main(["--config", str(cfg), "--resume", str(tmp_path / "snap.pt"), "--steps", "3",
+                   "--out", str(tmp_path / "r2"), "--no-progress"]) == 0
+    assert T.load_checkpoint(tmp_path / "r2" / "last.pt")["step"] == 3
+
+
+def test_divergence_stops_and_keeps_last_checkpoint(tiny_dataset, tmp_path, monkeypatch):
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    out = tmp_path / "run"
+    assert T.main(["--config", str(cfg), "--steps", "1", "--out", str(out), "--no-progress"]) == 0
+    before = (out / "last.pt").read_bytes()
+    real_cycle = T.Trainer.cycle
+
+    def poisoned(self):
+        with torch.no_grad():
+            next(self.D.parameters()).fill_(float("nan"))
+        return real_cycle(self)
+    monkeypatch.setattr(T.Trainer, "cycle", poisoned)
+    assert T.main(["--config", str(cfg), "--resume", "--steps", "3", "--out", str(out), "--no-progress"]) == 3
+    assert (out / "last.pt").read_bytes() == before
+
+
+def test_bad_inputs_give_clear_errors(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=1)
+    cfg = small_config(tmp_path, data)  # config says 2 persons, the data has 1
+    with pytest.raises(Exception, match="persons"):
+        T.main(["--config", str(cfg), "--steps", "1", "--out", str(tmp_path / "x"), "--no-progress"])
+    with pytest.raises(FileNotFoundError, match="not found"):
+        T.main(["--config", str(cfg), "--data", str(tmp_path / "nope.npz"), "--steps", "1", "--no-progress"])
+    (tmp_path / "broken.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="broken.pt"):
+        T.load_checkpoint(tmp_path / "broken.pt")
+
+
+def test_ddp_two_cpu_processes_stay_in_sync(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    torchrun = Path(sys.executable).with_name("torchrun")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", str(29500 + os.getpid() % 1000),
+                           "-m", "actformer.train", "--config", str(cfg), "--steps", "2", "--out", str(tmp_path / "ddp"),
+                           "--no-progress", "--device", "cpu"], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "2 ranks in sync: max |weight-sum diff| = 0" in proc.stderr
+    assert T.load_checkpoint(tmp_path / "ddp" / "last.pt")["step"] == 2
