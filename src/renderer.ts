@@ -53,8 +53,6 @@ export class MotionRenderer {
   readonly controls: OrbitControls;
   private sun: THREE.DirectionalLight;
   private floor: THREE.Mesh;
-  private grid = new THREE.Group();
-  private gridHalf = 0;
   private joints: THREE.InstancedMesh;
   private limbs: THREE.InstancedMesh;
   private capacityFigures = 0;
@@ -131,17 +129,33 @@ export class MotionRenderer {
     rim.position.set(-4, 3, -5);
     this.scene.add(rim);
 
-    // Ground: matte floor receiving shadows, 1 m grid with a 0.25 m sub-grid (unlit lines, so they
-    // read on the lit floor as well as in the distance).
-    this.floor = new THREE.Mesh(
-      new THREE.CircleGeometry(1, 96).rotateX(-Math.PI / 2),
-      // Pushed back in depth so the grid lines on it never z-fight (16-bit depth buffers too).
-      new THREE.MeshStandardMaterial({ color: '#10141d', roughness: 0.9, metalness: 0, polygonOffset: true, polygonOffsetFactor: 2, polygonOffsetUnits: 8 }),
-    );
+    // Ground: a matte floor receiving shadows, with a 1 m grid and a 0.25 m sub-grid drawn in its
+    // shader (anti-aliased, lit and shadowed with the floor; no line primitives to clip).
+    const floorMat = new THREE.MeshStandardMaterial({ color: '#141925', roughness: 0.92, metalness: 0 });
+    floorMat.onBeforeCompile = (shader) => {
+      shader.vertexShader = shader.vertexShader
+        .replace('#include <common>', '#include <common>\nvarying vec2 vGridPos;')
+        .replace('#include <worldpos_vertex>', '#include <worldpos_vertex>\nvGridPos = (modelMatrix * vec4(transformed, 1.0)).xz;');
+      shader.fragmentShader = shader.fragmentShader
+        .replace('#include <common>', `#include <common>
+varying vec2 vGridPos;
+float gridLine(vec2 p, float spacing, float width) {
+  vec2 c = p / spacing;
+  vec2 w = fwidth(c);
+  vec2 g = abs(fract(c - 0.5) - 0.5) / max(w, vec2(1e-4));
+  float fade = 1.0 - smoothstep(0.15, 0.6, max(w.x, w.y));
+  return (1.0 - min(min(g.x, g.y) / width, 1.0)) * fade;
+}`)
+        .replace('#include <color_fragment>', `#include <color_fragment>
+float gMinor = gridLine(vGridPos, 0.25, 0.75);
+float gMajor = gridLine(vGridPos, 1.0, 1.0);
+diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.075, 0.09, 0.13), gMinor * 0.7);
+diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`);
+    };
+    this.floor = new THREE.Mesh(new THREE.CircleGeometry(1, 96).rotateX(-Math.PI / 2), floorMat);
     this.floor.receiveShadow = true;
     this.floor.name = 'floor';
     this.scene.add(this.floor);
-    this.scene.add(this.grid);
     this.setGround(new THREE.Vector3(), 8);
 
     const jointGeo = new THREE.SphereGeometry(1, 20, 14);
@@ -304,33 +318,10 @@ export class MotionRenderer {
     this.needsLabelUpdate = true;
   }
 
-  /** Centre the floor and grid under the figures and size them (and the fog) to the view. */
+  /** Centre the floor under the figures and size it (and the fog) to the view. */
   private setGround(center: THREE.Vector3, dist: number): void {
-    const half = Math.max(10, Math.ceil(dist * 3));
-    if (half !== this.gridHalf) {
-      this.gridHalf = half;
-      for (const c of [...this.grid.children]) {
-        const g = c as THREE.LineSegments;
-        g.geometry.dispose();
-        (g.material as THREE.Material).dispose();
-        this.grid.remove(g);
-      }
-      const fine = new THREE.GridHelper(half * 2, half * 8, '#5b6789', '#5b6789');
-      const coarse = new THREE.GridHelper(half * 2, half * 2, '#9aabd6', '#9aabd6');
-      fine.position.y = 0.001;
-      coarse.position.y = 0.002;
-      for (const g of [fine, coarse]) {
-        const mat = g.material as THREE.LineBasicMaterial;
-        mat.transparent = true;
-        mat.opacity = g === fine ? 0.22 : 0.42;
-        mat.depthWrite = false;
-        mat.toneMapped = false;
-        this.grid.add(g);
-      }
-      this.floor.scale.setScalar(half * 1.5);
-    }
-    this.grid.position.set(Math.round(center.x), 0, Math.round(center.z));
     this.floor.position.set(center.x, 0, center.z);
+    this.floor.scale.setScalar(Math.max(15, dist * 5));
     const fog = this.scene.fog as THREE.Fog;
     fog.near = dist * 1.6;
     fog.far = dist * 4.5;

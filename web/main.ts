@@ -78,6 +78,8 @@ let manifestIds: string[] = [];
 const state: AppState = { model: '', action: 0, seed: 0, variations: 1, backend: 'auto', fp16: true };
 let model: ActFormerModel | null = null;
 let loadingId: string | null = null;
+/** The fp16 preference the current model was loaded with (it may have fallen back to fp32). */
+let loadedWithFp16 = true;
 let loadAbort: AbortController | null = null;
 let last: GenerateResult | null = null;
 let selectedSample = 0;
@@ -261,7 +263,7 @@ async function selectModel(id: string): Promise<boolean> {
   if (state.action >= meta.classes.length) state.action = 0;
   fillActions(meta);
   describeModel(meta);
-  if (model?.id === id && model.fp16 === useFp16(meta)) return true;
+  if (model?.id === id && loadedWithFp16 === state.fp16) return true;
   loadAbort?.abort();
   const abort = new AbortController();
   loadAbort = abort;
@@ -283,6 +285,7 @@ async function selectModel(id: string): Promise<boolean> {
     if (loadAbort !== abort) { void loaded.dispose(); return false; }
     void old?.dispose();
     model = loaded;
+    loadedWithFp16 = state.fp16;
     log('model', `${id} loaded (${formatBytes(loaded.sizeBytes)}, ${loaded.backend})`);
     return true;
   } catch (e) {

@@ -24,6 +24,10 @@ class JointsModel(nn.Module):
 
     def forward(self, class_id, noise):
         motion = self.generator(class_id, noise)                    # [B, P, T, 25, 3] canonical
+        # The generator's limbs are unit up to its 1e-4 epsilon; renormalise so that every bone
+        # has exactly the metadata length (what the viewer and the exporters rely on).
+        limbs = motion[..., 1:, :]
+        motion = torch.cat([motion[..., :1, :], limbs / limbs.norm(dim=-1, keepdim=True).clamp_min(1e-8)], dim=-2)
         pos = [None] * NUM_JOINTS
         pos[0] = motion[..., 0, :]
         for j in FK_ORDER[1:]:

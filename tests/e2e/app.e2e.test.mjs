@@ -238,6 +238,26 @@ describe(`app on WASM (model ${MODEL})`, () => {
     });
   }
 
+  it('shows download progress while the model file arrives', async () => {
+    const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+    const page = await context.newPage();
+    let release;
+    const gate = new Promise((r) => { release = r; });
+    await page.route(/\/models\/[^/]+\.onnx$/, async (r) => { await gate; await r.continue(); });
+    try {
+      await page.goto(`${server.url}?model=${MODEL}&backend=wasm`);
+      await page.waitForSelector('#loading:not([hidden])', { timeout: 30_000 });
+      assert.match(await page.textContent('#loading-text'), /Downloading|Loading/);
+      assert.equal(await page.getAttribute('#progress', 'role'), 'progressbar');
+      release();
+      await page.waitForFunction(() => window.__actformer.last() !== null, null, { timeout: 60_000 });
+      assert.equal(await page.isHidden('#loading'), true);
+    } finally {
+      release();
+      await context.close();
+    }
+  });
+
   it('every model in the manifest loads and generates in the page', { skip: manifest.models.length < 2 && 'only one model' }, async () => {
     const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&backend=wasm` });
     try {
@@ -248,6 +268,23 @@ describe(`app on WASM (model ${MODEL})`, () => {
       }
     } finally {
       await context.close();
+    }
+  });
+});
+
+describe('without WebGL', () => {
+  it('says so in the page, and still generates and offers downloads', async () => {
+    const noGl = await launchBrowser({ extraArgs: ['--disable-webgl', '--disable-3d-apis'] });
+    try {
+      const { page, context } = await openApp(noGl, server.url, { query: `?model=${MODEL}&backend=wasm` });
+      assert.equal(await page.isVisible('#nowebgl'), true);
+      assert.match(await page.textContent('#nowebgl'), /WebGL/);
+      assert.notEqual(await last(page), null);
+      assert.equal(await page.isEnabled('[data-download="json"]'), true);
+      await page.screenshot({ path: resolve(OUT, 'e2e-nowebgl.png') });
+      await context.close();
+    } finally {
+      await noGl.close();
     }
   });
 });

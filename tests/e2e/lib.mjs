@@ -37,12 +37,13 @@ export async function startPreview() {
 }
 
 /** Launch headless Chromium; `webgpu: true` adds --enable-unsafe-webgpu (SwiftShader without a GPU). */
-export async function launchBrowser({ webgpu = false } = {}) {
+export async function launchBrowser({ webgpu = false, extraArgs = [] } = {}) {
   const args = [
     '--no-sandbox', '--disable-background-networking', '--disable-component-update', '--disable-sync',
     '--no-first-run', '--disable-dev-shm-usage', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
   ];
   if (webgpu) args.push('--enable-unsafe-webgpu', '--enable-features=Vulkan', '--use-webgpu-adapter=swiftshader');
+  args.push(...extraArgs);
   return chromium.launch({ executablePath: chromiumPath(), headless: true, args });
 }
 

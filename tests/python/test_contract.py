@@ -1,0 +1,153 @@
+"""The Python side of the Python <-> browser contract (docs/contract.md): noise, ONNX, metadata,
+golden fixtures, and the generate command's files."""
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+import yaml
+
+from actformer import export as E
+from actformer import train as T
+from actformer.noise import mulberry32, normals, seeded_noise
+from actformer.skeleton import JOINT_NAMES, PARENTS
+
+ROOT = Path(__file__).resolve().parents[2]
+MODELS = ROOT / "public" / "models"
+FIXTURES = ROOT / "tests" / "fixtures"
+
+
+def test_noise_golden_fixture_matches_python():
+    golden = json.loads((FIXTURES / "noise-golden.json").read_text())
+    assert golden == json.loads(json.dumps(E.noise_golden()))  # regenerating gives the same file
+    for case in golden["cases"]:
+        stream = mulberry32(case["seed"])
+        assert [next(stream) for _ in case["uint32"]] == case["uint32"]
+        assert np.abs(normals(case["seed"], len(case["normals"])) - np.array(case["normals"])).max() <= 1e-7
+    b = golden["batch_case"]
+    assert np.abs(seeded_noise(b["seed"], b["batch"], b["latent_size"], b["frames"]) - np.array(b["noise"])).max() <= 1e-7
+
+
+def test_noise_is_standard_normal_and_seed_checked():
+    x = normals(7, 200_000)
+    assert abs(x.mean()) < 0.01 and abs(x.std() - 1) < 0.01
+    with pytest.raises(ValueError, match="seed"):
+        normals(-1, 4)
+    with pytest.raises(ValueError, match="seed"):
+        normals(2**32, 4)
+    # batch seeds wrap around mod 2^32
+    assert np.array_equal(seeded_noise(2**32 - 1, 2, 3, 4)[1], seeded_noise(0, 1, 3, 4)[0])
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    from conftest import make_dataset
+    tmp = tmp_path_factory.mktemp("export")
+    data = make_dataset(tmp / "d.npz", persons=2, num_classes=3)
+    cfg = {"name": "tiny", "data": str(data), "model": {"persons": 2, "num_classes": 3, "embed_dim": 32, "num_heads": 4, "depth": 1},
+           "train": {"batch_size": 4, "ema": 0.9}}
+    (tmp / "c.yaml").write_text(yaml.safe_dump(cfg))
+    assert T.main(["--config", str(tmp / "c.yaml"), "--steps", "2", "--out", str(tmp / "run"), "--no-progress"]) == 0
+    meta = E.export(tmp / "run" / "last.pt", tmp / "models" / "tiny", title="Tiny", fixtures_dir=tmp / "fixtures",
+                    evaluation={"generated": {"fid_train": {"mean": 1.0}}}, quiet=True)
+    return tmp, meta
+
+
+def test_onnx_file_follows_the_contract(exported):
+    tmp, meta = exported
+    path = tmp / "models" / "tiny.onnx"
+    model = onnx.load(str(path))
+    assert not any(init.data_location == onnx.TensorProto.EXTERNAL for init in model.graph.initializer)
+    assert max(o.version for o in model.opset_import if o.domain in ("", "ai.onnx")) >= 17
+    ins = {i.name: i for i in model.graph.input}
+    assert list(ins) == ["class_id", "noise"]
+    assert ins["class_id"].type.tensor_type.elem_type == onnx.TensorProto.INT64
+    assert ins["noise"].type.tensor_type.elem_type == onnx.TensorProto.FLOAT
+    dims = [d.dim_value or d.dim_param for d in ins["noise"].type.tensor_type.shape.dim]
+    assert dims[1:] == [120, 60] and isinstance(dims[0], str)   # dynamic batch
+    assert [o.name for o in model.graph.output] == ["joints"]
+    assert not any("parametrizations" in i.name for i in model.graph.initializer)  # spectral norm folded
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    for b in (1, 3):
+        out = sess.run(None, {"class_id": np.arange(b) % 3, "noise": seeded_noise(5, b, 120, 60)})[0]
+        assert out.shape == (b, 2, 60, 25, 3) and out.dtype == np.float32 and np.isfinite(out).all()
+        lengths = np.linalg.norm(out[..., 1:, :] - out[..., PARENTS[1:], :], axis=-1)
+        assert np.allclose(lengths, np.array(meta["limb_lengths"][1:]), atol=1e-4)
+        feet = out[..., [14, 15, 18, 19], 1]
+        assert np.allclose(feet.min(axis=(1, 2, 3)), 0, atol=1e-5)   # ground at y = 0
+
+
+def test_metadata_and_golden(exported):
+    tmp, meta = exported
+    on_disk = json.loads((tmp / "models" / "tiny.json").read_text())
+    assert on_disk == meta
+    for key in ("id", "title", "persons", "frames", "fps", "latent_size", "noise", "classes", "joints", "limb_lengths",
+                "dataset", "training", "evaluation", "onnx"):
+        assert key in meta, key
+    data = (tmp / "models" / "tiny.onnx").read_bytes()
+    assert meta["onnx"] == {"file": "tiny.onnx", "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(), "opset": 17}
+    assert [j["name"] for j in meta["joints"]] == JOINT_NAMES and [j["parent"] for j in meta["joints"]] == PARENTS
+    assert [c["index"] for c in meta["classes"]] == [0, 1, 2]
+    assert meta["training"]["steps"] == 2 and meta["evaluation"]["generated"]["fid_train"]["mean"] == 1.0
+    golden = json.loads((tmp / "fixtures" / "tiny-golden.json").read_text())
+    sess = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
+    for case in golden["cases"]:
+        out = sess.run(None, {"class_id": np.array([case["class_id"]]), "noise": seeded_noise(case["seed"], 1, 120, 60)})[0][0]
+        assert np.abs(out - np.array(case["joints"])).max() <= 1e-4
+    assert json.loads((tmp / "models" / "manifest.json").read_text())["models"] == ["tiny"]
+
+
+def test_export_refuses_a_broken_checkpoint(tmp_path):
+    (tmp_path / "bad.pt").write_bytes(b"\x80\x02garbage")
+    assert E.main(["--checkpoint", str(tmp_path / "bad.pt"), "--out", str(tmp_path / "m" / "x")]) == 2
+    assert not (tmp_path / "m").exists()
+
+
+def test_generate_writes_files_that_read_back(exported, tmp_path):
+    from actformer.data.bvh import forward_kinematics, read_bvh
+    from actformer.generate import generate, main
+    tmp, meta = exported
+    model = str(tmp / "models" / "tiny.onnx")
+    _, cls, joints = generate(model, "class1", 9)
+    assert cls == 1 and joints.shape == (2, 60, 25, 3)
+    assert main(["--model", model, "--action", "Class 1", "--seed", "9", "--out", str(tmp_path / "m.json")]) == 0
+    doc = json.loads((tmp_path / "m.json").read_text())
+    assert np.abs(np.array(doc["joints"]) - joints).max() < 1e-4 and doc["seed"] == 9
+    assert main(["--model", model, "--action", "1", "--seed", "9", "--out", str(tmp_path / "m.npy")]) == 0
+    assert np.array_equal(np.load(tmp_path / "m.npy"), joints)
+    assert main(["--model", model, "--action", "class1", "--seed", "9", "--out", str(tmp_path / "m.bvh")]) == 0
+    for p in range(2):
+        bvh = read_bvh(tmp_path / f"m_person{p + 1}.bvh")
+        pos = forward_kinematics(bvh) / 100.0
+        idx = [bvh.names.index(n) for n in JOINT_NAMES]
+        assert np.abs(pos[:, idx] - joints[p]).max() < 0.01   # <= 1 cm
+    assert main(["--model", model, "--action", "dance", "--seed", "1", "--out", str(tmp_path / "x.json")]) == 2
+    assert main(["--model", model, "--action", "class1", "--seed", "1", "--out", str(tmp_path / "x.txt")]) == 2
+
+
+def test_checkpoint_and_onnx_samplers_agree(exported):
+    from actformer.sampling import load_sampler
+    tmp, _ = exported
+    a = load_sampler(tmp / "run" / "last.pt")
+    b = load_sampler(tmp / "models" / "tiny.onnx")
+    noise = seeded_noise(3, 2, 120, 60)
+    assert np.abs(a([0, 2], noise) - b([0, 2], noise)).max() <= 1e-4
+    with pytest.raises(ValueError, match="class_id"):
+        b([7], noise[:1])
+
+
+@pytest.mark.parametrize("meta_path", sorted(MODELS.glob("*.json")) and [p for p in sorted(MODELS.glob("*.json")) if p.name != "manifest.json"])
+def test_shipped_models_match_their_metadata(meta_path):
+    meta = json.loads(meta_path.read_text())
+    data = (MODELS / meta["onnx"]["file"]).read_bytes()
+    assert hashlib.sha256(data).hexdigest() == meta["onnx"]["sha256"] and len(data) == meta["onnx"]["bytes"]
+    assert meta["id"] in json.loads((MODELS / "manifest.json").read_text())["models"]
+    golden = json.loads((FIXTURES / f"{meta['id']}-golden.json").read_text())
+    sess = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
+    case = golden["cases"][0]
+    out = sess.run(None, {"class_id": np.array([case["class_id"]]), "noise": seeded_noise(case["seed"], 1, meta["latent_size"], meta["frames"])})[0][0]
+    assert np.abs(out - np.array(case["joints"])).max() <= 1e-4
