@@ -190,9 +190,16 @@ async function browserBench(flops) {
       await page.goto(`${server.url}?model=${MODEL}&seed=1&backend=webgpu&fp16=0`);
       await page.waitForFunction(() => window.__actformer?.isReady || window.__actformer?.state().error, null, { timeout: 300_000 });
       const st = await page.evaluate(() => window.__actformer.state());
-      const runs = Math.max(3, Math.min(RUNS, 5));
+      const adapter = await page.evaluate(async () => {
+        const a = await navigator.gpu?.requestAdapter();
+        const i = a?.info ?? {};
+        return [i.vendor, i.architecture, i.device, i.description].filter(Boolean).join(' ');
+      });
+      const emulated = /swiftshader/i.test(adapter);
       for (const backend of st.backendInUse === 'webgpu' ? ['webgpu', 'wasm'] : ['wasm']) {
         if (backend === 'wasm') await page.evaluate(() => window.__actformer.setBackend('wasm'));
+        // SwiftShader (CPU-emulated WebGPU) is very slow: one warm-up and two timed runs there.
+        const runs = backend === 'webgpu' && emulated ? 3 : Math.max(3, Math.min(RUNS, 6));
         for (const B of [1, 8]) {
           const r = await page.evaluate(([b, n]) => window.__actformer.bench(b, n), [B, runs]);
           results.push({ backend: r.backend, B, ms: median(r.msPerRun.slice(1)), first: r.msPerRun[0] });
@@ -202,12 +209,7 @@ async function browserBench(flops) {
         const why = await page.evaluate(() => window.__actformer.events.filter((e) => e.kind === 'backend').map((e) => e.text).join('; '));
         console.log(`WebGPU NOT available in headless Chromium here (${why}); only WASM measured.`);
       } else {
-        const info = await page.evaluate(async () => {
-          const a = await navigator.gpu.requestAdapter();
-          const i = a?.info ?? {};
-          return [i.vendor, i.architecture, i.device, i.description].filter(Boolean).join(' ');
-        });
-        console.log(`WebGPU adapter: ${info || 'unknown'} (SwiftShader = CPU emulation: WebGPU numbers here say nothing about a real GPU)`);
+        console.log(`WebGPU adapter: ${adapter || 'unknown'}${emulated ? ' (SwiftShader = CPU emulation: these WebGPU numbers say nothing about a real GPU)' : ''}`);
       }
       await ctx.close();
     } finally {
