@@ -100,14 +100,18 @@ async function flopsPerSample(ortNode) {
       const prod = (a) => a.reduce((x, y) => x * y, 1);
       let f = 0;
       const op = e.args.op_name;
-      if ((op === 'MatMul' || op === 'FusedMatMul' || op === 'Gemm') && shapes.length >= 2 && out.length >= 2) {
+      // The profile lists only non-constant inputs: a weight operand has no shape there.
+      if ((op === 'MatMul' || op === 'FusedMatMul' || op === 'Gemm') && shapes.length >= 1 && out.length >= 2) {
         const A = shapes[0];
         const M = out[out.length - 2];
-        const K = A.length >= 2 && A[A.length - 2] === M ? A[A.length - 1] : A[A.length - 2] ?? A[0];
+        const K = A.length >= 2 && A[A.length - 2] !== M ? A[A.length - 2] : A[A.length - 1];
         f = 2 * prod(out) * K;
       } else if (op === 'Conv' && shapes.length >= 2) {
         const W = shapes[1];
         f = 2 * prod(out) * prod(W.slice(1));
+      } else if (op === 'Einsum' && shapes.length >= 1) {
+        // Lower bound of the iteration space (exact for batched mat-vec style contractions).
+        f = 2 * Math.max(prod(out), ...shapes.map(prod));
       }
       if (f) { flops += f; byOp[op] = (byOp[op] ?? 0) + f; }
     }
@@ -129,7 +133,7 @@ async function nodeBench() {
   }
   const { flops, byOp } = ortNode ? await flopsPerSample(ortNode) : { flops: NaN, byOp: {} };
   if (Number.isFinite(flops)) {
-    console.log(`FLOPs per sample (MatMul/Gemm/Conv, unoptimised graph): ${(flops / 1e9).toFixed(3)} GFLOP  ${Object.entries(byOp).map(([k, v]) => `${k} ${(v / 1e9).toFixed(3)}`).join(', ')}\n`);
+    console.log(`FLOPs per sample (MatMul/Gemm/Conv/Einsum, unoptimised graph): ${(flops / 1e9).toFixed(3)} GFLOP  ${Object.entries(byOp).map(([k, v]) => `${k} ${(v / 1e9).toFixed(3)}`).join(', ')}\n`);
   }
   const web = await ortWeb.InferenceSession.create(bytes, { executionProviders: ['wasm'], graphOptimizationLevel: 'all' });
   const rows = [];

@@ -8,7 +8,8 @@ test split. Both sets are scored the same way:
   accuracy               mean per-class recall of the recognizer (label = conditioning class)
   diversity              mean feature distance of 200 random pairs
   multimodality          mean feature distance of 20 same-class pairs per class
-and each is reported as mean +- 95% interval over the rounds. The real row is the reference: a
+and each is reported as mean +- 95% interval over the rounds (accuracy is null - not applicable - for a
+one-class dataset, where it is trivially 1, and with transfer features). The real row is the reference: a
 perfect generator matches it (its FID against the test statistics is the crop-to-crop noise floor).
 
 Real windows are the GAN's own: the training Feeder's random crops (takes weighted by their number
@@ -17,8 +18,19 @@ run from about `stat_windows` such crops, class-balanced like the generated set,
 compares the classes both sets have (some classes have no test takes; they are missing from the
 real row).
 
+Transfer features (--transfer RECOGNIZER_DATASET): a dataset with one class (cmu-2p) cannot train
+a recognizer, so a single-person recognizer trained on ANOTHER dataset (e.g. bandai-1p) serves as a
+per-person feature extractor: it runs on each person alone (C = 3, each person re-centred on its
+own root in x, z as in its training windows) and its features are max-pooled over persons. These
+features feed FID (train and test), diversity and multimodality, for generated and real data
+alike; accuracy is null (a foreign recognizer's classes are not the dataset's). The recognizer is
+checked against its own training dataset (the file given to --transfer), not the evaluated one,
+and the JSON records which it was. The features are blind to where the persons stand relative to
+each other.
+
     python -m actformer.evaluate --model CHECKPOINT_OR_ONNX --data DATASET --recognizer FILE \
-        [--out results.json] [--plot results.png] [--samples-per-class 100] [--repeats 20] [--seed 0]
+        [--transfer RECOGNIZER_DATASET] [--out results.json] [--plot results.png] \
+        [--samples-per-class 100] [--repeats 20] [--seed 0]
 """
 import argparse
 import json
@@ -53,6 +65,32 @@ METRICS = {
     "diversity": "diversity",
     "multimodality": "multimodality",
 }
+
+
+class TransferFeatures:
+    """A single-person recognizer of another dataset as a per-person feature extractor: joints
+    (N, P, T, 25, 3) -> {"features": (N, D)}, the max over persons of each person's features (each
+    person re-centred on its own root, like the recognizer's training windows). No logits: its
+    classes are not the evaluated dataset's, so there is no accuracy."""
+
+    def __init__(self, recognizer, dataset_name=None):
+        if recognizer.persons != 1:
+            raise ValueError(f"transfer features need a single-person recognizer; this one was trained on "
+                             f"{recognizer.persons}-person data")
+        self.recognizer = recognizer
+        self.frames = recognizer.frames
+        self.dataset_name = dataset_name or f"sha256 {recognizer.dataset_sha256[:12]}"
+
+    @property
+    def description(self):
+        return f"transfer: per-person {self.dataset_name} ST-GCN, max over persons"
+
+    def embed(self, joints, batch_size=256):
+        joints = np.asarray(joints, np.float32)
+        n, p = joints.shape[:2]
+        per_person = joints.reshape(n * p, 1, *joints.shape[2:])  # Recognizer.embed re-centres each
+        feats = self.recognizer.embed(per_person, batch_size)["features"]
+        return {"features": feats.reshape(n, p, -1).max(axis=1)}
 
 
 def real_windows_per_class(feeder, per_class, rng):
@@ -90,7 +128,8 @@ def generate(sampler, class_ids, rng, batch_size, bar=None):
 
 
 def score(emb, labels, refs, num_classes, cfg, rng):
-    """All metrics of one embedded set; returns (scalar metrics, per-class recall)."""
+    """All metrics of one embedded set; returns (scalar metrics, per-class recall). Without logits
+    (transfer features) or with one class, accuracy is None and the recall all nan."""
     res = {}
     for split in ("train", "test"):
         ref = refs.get(split)
@@ -102,26 +141,38 @@ def score(emb, labels, refs, num_classes, cfg, rng):
         for feat, key in (("features", f"fid_{split}"), ("features_agg", f"fid_agg_{split}")):
             if feat in emb:
                 res[key] = metrics.fid(emb[feat][keep], ref[feat][keep_ref])
-    recall = metrics.per_class_recall(emb["logits"].argmax(1), labels, num_classes)
-    res["accuracy"] = float(np.nanmean(recall))
+    if "logits" in emb and num_classes > 1:
+        recall = metrics.per_class_recall(emb["logits"].argmax(1), labels, num_classes)
+        res["accuracy"] = float(np.nanmean(recall))
+    else:  # one class: trivially 1; foreign recognizer: its classes are not these
+        recall = np.full(num_classes, np.nan)
+        res["accuracy"] = None
     res["diversity"] = metrics.diversity(emb["features"], rng, cfg.diversity_pairs)
     res["multimodality"] = metrics.multimodality(emb["features"], labels, rng, cfg.multimodality_pairs)
     return res, recall
 
 
-def evaluate(sampler, dataset, recognizer, cfg=None, progress=True):
-    """Run the protocol; returns the results dict (what --out writes)."""
+def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=False, recognizer_dataset=None):
+    """Run the protocol; returns the results dict (what --out writes). With `transfer`, `recognizer`
+    is a single-person recognizer of another dataset (named `recognizer_dataset`) used as a
+    per-person feature extractor (TransferFeatures); accuracy is then null."""
     from tqdm import tqdm
 
     cfg = cfg or EvalConfig()
     if list(sampler.class_names) != list(dataset.class_names):
         raise ValueError(f"model classes {list(sampler.class_names)} differ from the dataset's "
                          f"{list(dataset.class_names)}")
-    if list(recognizer.class_names) != list(dataset.class_names):
-        raise ValueError("recognizer classes differ from the dataset's")
-    if sampler.persons != dataset.persons or recognizer.persons != dataset.persons:
-        raise ValueError(f"persons: model {sampler.persons}, recognizer {recognizer.persons}, "
-                         f"dataset {dataset.persons}")
+    if sampler.persons != dataset.persons:
+        raise ValueError(f"persons: model {sampler.persons}, dataset {dataset.persons}")
+    if transfer:
+        extractor = TransferFeatures(recognizer, recognizer_dataset)
+    else:
+        if list(recognizer.class_names) != list(dataset.class_names):
+            raise ValueError("recognizer classes differ from the dataset's (a recognizer of another "
+                             "dataset can only give transfer features: --transfer)")
+        if recognizer.persons != dataset.persons:
+            raise ValueError(f"persons: recognizer {recognizer.persons}, dataset {dataset.persons}")
+        extractor = recognizer
     frames = sampler.frames
     if frames != recognizer.frames:
         raise ValueError(f"model makes {frames} frames, the recognizer was trained on {recognizer.frames}")
@@ -131,7 +182,7 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True):
     feeders = {s: make_feeder(dataset, s, frames) for s in ("train", "test")}
     if feeders["train"] is None:
         raise ValueError(f"dataset has no labelled training takes of >= {frames} frames")
-    refs = {s: real_features(f, recognizer, max(cfg.stat_windows, len(f)), rng, cfg.batch_size)
+    refs = {s: real_features(f, extractor, max(cfg.stat_windows, len(f)), rng, cfg.batch_size)
             for s, f in feeders.items() if f is not None}
     real_split = "test" if feeders["test"] is not None else "train"
 
@@ -143,22 +194,25 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True):
     for r in range(cfg.repeats):
         rr = np.random.default_rng([cfg.seed, r + 1])  # each round reproducible on its own
         gen = generate(sampler, class_ids, rr, cfg.batch_size, bar)
-        m, rec = score(recognizer.embed(gen, cfg.batch_size), class_ids, refs, C, cfg, rr)
+        m, rec = score(extractor.embed(gen, cfg.batch_size), class_ids, refs, C, cfg, rr)
         rows["generated"].append(m)
         recalls["generated"].append(rec)
         real, real_labels = real_windows_per_class(feeders[real_split], S, rr)
-        m, rec = score(recognizer.embed(real, cfg.batch_size), real_labels, refs, C, cfg, rr)
+        m, rec = score(extractor.embed(real, cfg.batch_size), real_labels, refs, C, cfg, rr)
         rows["real"].append(m)
         recalls["real"].append(rec)
+        acc = [x["accuracy"] for x in rows["generated"] if x["accuracy"] is not None]
         bar.set_postfix(fid=f"{np.mean([x['fid_train'] for x in rows['generated']]):.2f}",
-                        acc=f"{np.mean([x['accuracy'] for x in rows['generated']]):.2f}")
+                        acc=f"{np.mean(acc):.2f}" if acc else "n/a")
     bar.close()
 
     def summarise(rs):
         out = {}
         for k in METRICS:
             vals = [x[k] for x in rs if k in x]
-            if vals:
+            if vals and all(v is None for v in vals):
+                out[k] = None  # not applicable
+            elif vals:
                 mean, ci = metrics.mean_ci(vals)
                 out[k] = {"mean": mean, "ci": ci, "values": [float(v) for v in vals]}
         return out
@@ -167,12 +221,29 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True):
         a = np.array(rs)
         return [None if np.all(np.isnan(a[:, c])) else float(np.nanmean(a[:, c])) for c in range(C)]
 
+    accuracy_na = None
+    if transfer:
+        accuracy_na = "not applicable: transfer features from a recognizer of another dataset"
+    elif C < 2:
+        accuracy_na = "not applicable: one class (trivially 1)"
+    if transfer:
+        features = extractor.description
+        rec_info = {"mode": "transfer", "dataset": extractor.dataset_name,
+                    "dataset_sha256": recognizer.dataset_sha256, "class_names": list(recognizer.class_names),
+                    "persons": recognizer.persons, "centring": "each person re-centred on its own root (x, z)"}
+    else:
+        features = ("ST-GCN trained on this dataset (all persons on channels; 'agg': per-person, "
+                    "max over persons)" if dataset.persons > 1 else "ST-GCN trained on this dataset")
+        rec_info = {"mode": "own", "dataset_sha256": recognizer.dataset_sha256}
     return {
         "generated": summarise(rows["generated"]),
         "real": summarise(rows["real"]),
-        "per_class_accuracy": {"class_names": list(dataset.class_names),
-                               "generated": class_means(recalls["generated"]),
-                               "real": class_means(recalls["real"])},
+        "per_class_accuracy": None if accuracy_na else {
+            "class_names": list(dataset.class_names),
+            "generated": class_means(recalls["generated"]),
+            "real": class_means(recalls["real"])},
+        "accuracy_note": accuracy_na,
+        "features": features,
         "protocol": {**asdict(cfg), "frames": frames, "interval": "95%: 1.96 std / sqrt(repeats)",
                      "real_reference": f"{S} random windows per class of the {real_split} split "
                                        f"(classes {sorted(set(feeders[real_split].labels.tolist()))})",
@@ -182,7 +253,7 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True):
                      "noise": "i.i.d. N(0,1) from numpy default_rng([seed, round])"},
         "dataset": {"sha256": dataset.sha256, "persons": dataset.persons, "classes": C,
                     "windows": {s: (len(f) if f is not None else 0) for s, f in feeders.items()}},
-        "recognizer": {"variants": list(recognizer.nets),
+        "recognizer": {**rec_info, "variants": list(recognizer.nets),
                        "feature_dim": recognizer.nets["concat"].config.feature_dim,
                        "test_accuracy": recognizer.meta.get("final_test_acc")},
     }
@@ -196,6 +267,10 @@ def format_table(results):
         g, r = results["generated"][k], results["real"].get(k)
         cell = lambda m: "n/a" if m is None else f"{m['mean']:.3f} ± {m['ci']:.3f}"
         lines.append(f"{name:<20} {cell(g):>22} {cell(r):>22}")
+    if results.get("features"):
+        lines.append(f"features: {results['features']}")
+    if results.get("accuracy_note"):
+        lines.append(f"accuracy: {results['accuracy_note']}")
     return "\n".join(lines)
 
 
@@ -205,8 +280,10 @@ def plot_results(results, path):
     import matplotlib.pyplot as plt
 
     keys = [k for k in METRICS if k in results["generated"]]
-    fig = plt.figure(figsize=(max(10, 1.8 * len(keys), 0.16 * len(results["per_class_accuracy"]["class_names"])), 7.5))
-    gs = fig.add_gridspec(2, len(keys), height_ratios=[1, 1.2])
+    pc = results.get("per_class_accuracy")
+    n_classes = len(pc["class_names"]) if pc else 0
+    fig = plt.figure(figsize=(max(10, 1.8 * len(keys), 0.16 * n_classes), 7.5 if pc else 3.8))
+    gs = fig.add_gridspec(2 if pc else 1, len(keys), height_ratios=[1, 1.2] if pc else [1])
     colors = {"generated": "tab:blue", "real": "tab:gray"}
     for i, k in enumerate(keys):
         ax = fig.add_subplot(gs[0, i])
@@ -214,28 +291,42 @@ def plot_results(results, path):
             m = results[who].get(k)
             if m is not None:
                 ax.bar(j, m["mean"], yerr=m["ci"], color=colors[who], capsize=4)
+        if all(results[who].get(k) is None for who in ("generated", "real")):
+            # not applicable (one class, or transfer features): say so rather than draw a fake bar
+            ax.text(0.5, 0.5, "n/a", transform=ax.transAxes, ha="center", va="center", fontsize=14,
+                    color="0.45")
+            ax.set_yticks([])
         ax.set_xticks([0, 1], ["gen", "real"])
+        ax.set_xlim(-0.6, 1.6)
         ax.set_title(METRICS[k], fontsize=9)
         ax.tick_params(labelsize=8)
         ax.grid(axis="y", alpha=0.3)
-    ax = fig.add_subplot(gs[1, :])
-    pc = results["per_class_accuracy"]
-    x = np.arange(len(pc["class_names"]))
-    for off, who in ((-0.2, "generated"), (0.2, "real")):
-        vals = [np.nan if v is None else v for v in pc[who]]
-        ax.bar(x + off, vals, 0.4, color=colors[who], label=who)
-        for xi, v in zip(x, vals):  # tell "no data" (no test takes) apart from recall 0
-            if np.isnan(v):
-                ax.text(xi + off, 0.02, "n/a", rotation=90, ha="center", va="bottom", fontsize=7,
-                        color=colors[who])
-    ax.set_xticks(x, pc["class_names"], rotation=45, ha="right", fontsize=8)
-    ax.set(ylabel="recall", ylim=(0, 1.05))
-    ax.set_title("per-class recognition accuracy", loc="left", fontsize=10)
-    ax.legend(fontsize=8, ncol=2, loc="lower right", bbox_to_anchor=(1, 1))
-    ax.grid(axis="y", alpha=0.3)
+    if pc:
+        ax = fig.add_subplot(gs[1, :])
+        x = np.arange(n_classes)
+        for off, who in ((-0.2, "generated"), (0.2, "real")):
+            vals = [np.nan if v is None else v for v in pc[who]]
+            ax.bar(x + off, vals, 0.4, color=colors[who], label=who)
+            for xi, v in zip(x, vals):  # tell "no data" (no test takes) apart from recall 0
+                if np.isnan(v):
+                    ax.text(xi + off, 0.02, "n/a", rotation=90, ha="center", va="bottom", fontsize=7,
+                            color=colors[who])
+        ax.set_xticks(x, pc["class_names"], rotation=45, ha="right", fontsize=8)
+        ax.set(ylabel="recall", ylim=(0, 1.05))
+        ax.set_title("per-class recognition accuracy", loc="left", fontsize=10)
+        ax.legend(fontsize=8, ncol=2, loc="lower right", bbox_to_anchor=(1, 1))
+        ax.grid(axis="y", alpha=0.3)
     p = results["protocol"]
-    fig.suptitle(f"generated vs real: {p['samples_per_class']} samples/class, {p['repeats']} repeats, "
-                 f"mean ± 95% CI", fontsize=10)
+    title = (f"generated vs real: {p['samples_per_class']} samples/class, {p['repeats']} repeats, "
+             f"mean ± 95% CI")
+    notes = []
+    if str(results.get("features", "")).startswith("transfer"):
+        notes.append(results["features"])
+    if results.get("accuracy_note"):
+        notes.append(f"accuracy {results['accuracy_note']}")
+    if notes:
+        title += "\n" + "; ".join(notes)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -260,6 +351,10 @@ def main(argv=None):
     p.add_argument("--model", required=True, help="training checkpoint (.pt) or exported .onnx")
     p.add_argument("--data", required=True, help="dataset file")
     p.add_argument("--recognizer", required=True, help="recognizer weights from actformer.recognizer train")
+    p.add_argument("--transfer", metavar="RECOGNIZER_DATASET",
+                   help="transfer features: the recognizer is a single-person one trained on this OTHER "
+                        "dataset file (checked by sha256), run on each person, max over persons; "
+                        "accuracy n/a. For one-class multi-person data such as cmu-2p")
     p.add_argument("--out", help="results JSON")
     p.add_argument("--plot", help="results PNG")
     p.add_argument("--samples-per-class", type=int, default=EvalConfig.samples_per_class)
@@ -272,11 +367,15 @@ def main(argv=None):
     a = p.parse_args(argv)
 
     dataset = _load_dataset(a.data)
-    recognizer = load_recognizer(a.recognizer, expected_sha256=dataset.sha256, device=a.device)
+    rec_dataset = _load_dataset(a.transfer) if a.transfer else dataset
+    # the stale check is against the data the recognizer was trained on: in transfer mode, its own
+    recognizer = load_recognizer(a.recognizer, expected_sha256=rec_dataset.sha256, device=a.device)
     sampler = _load_sampler(a.model)
     cfg = EvalConfig(samples_per_class=a.samples_per_class, repeats=a.repeats,
                      batch_size=a.batch_size, stat_windows=a.stat_windows, seed=a.seed)
-    results = evaluate(sampler, dataset, recognizer, cfg)
+    results = evaluate(sampler, dataset, recognizer, cfg, transfer=bool(a.transfer),
+                       recognizer_dataset=rec_dataset.name if a.transfer else None)
+    results["recognizer"]["path"] = str(a.recognizer)
     results["model"] = str(a.model)
     print(format_table(results))
     if a.out:

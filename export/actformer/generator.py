@@ -30,7 +30,10 @@ class Attention(nn.Module):
     def forward(self, x):  # (N, L, D): attention along L
         n, length, d = x.shape
         qkv = self.qkv(x).view(n, length, 3, self.num_heads, d // self.num_heads).permute(2, 0, 3, 1, 4)
-        y = F.scaled_dot_product_attention(qkv[0], qkv[1], qkv[2])  # fused kernel
+        # Fused attention in fp32 even under bf16 autocast: PyTorch's CPU flash kernel is 3-6x
+        # slower in bf16 for these short sequences (61 frames, 2 persons) than in fp32.
+        with torch.autocast(x.device.type, enabled=False):
+            y = F.scaled_dot_product_attention(qkv[0].float(), qkv[1].float(), qkv[2].float())
         return self.proj(y.transpose(1, 2).reshape(n, length, d))
 
 

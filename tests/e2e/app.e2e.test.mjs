@@ -7,7 +7,7 @@ import assert from 'node:assert/strict';
 import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { after, before, describe, it } from 'node:test';
-import { launchBrowser, openApp, resultsDir, ROOT, startPreview } from './lib.mjs';
+import { launchBrowser, openApp, resultsDir, ROOT, startPreview, startSubpathServer } from './lib.mjs';
 
 const publicDir = resolve(ROOT, process.env.ACTFORMER_PUBLIC_DIR || 'public');
 const manifest = JSON.parse(readFileSync(resolve(publicDir, 'models/manifest.json'), 'utf8'));
@@ -61,9 +61,10 @@ async function pixelStats(page, png) {
 
 describe(`app on WASM (model ${MODEL})`, () => {
   it('loads, generates the URL’s action and seed, draws a non-blank canvas', async () => {
-    const { page, context, logs } = await openApp(browser, server.url, { query: `?model=${MODEL}&action=${encodeURIComponent(ACTION.name)}&seed=42&backend=wasm` });
+    const { page, context, logs, external } = await openApp(browser, server.url, { query: `?model=${MODEL}&action=${encodeURIComponent(ACTION.name)}&seed=42&backend=wasm` });
     try {
       const st = await appState(page);
+      assert.deepEqual(external, [], 'the page must not fetch anything from outside the site');
       assert.equal(st.error, null, `error shown: ${st.error}\n${logs.join('\n')}`);
       assert.equal(st.backendInUse, 'wasm');
       const r = await last(page);
@@ -255,6 +256,23 @@ describe(`app on WASM (model ${MODEL})`, () => {
     } finally {
       release();
       await context.close();
+    }
+  });
+
+  it('works from a sub-path of a plain static server (relative base)', async () => {
+    const sub = await startSubpathServer('/some/sub/path/');
+    try {
+      const { page, context, external } = await openApp(browser, sub.url, { query: `?model=${MODEL}&seed=5` });
+      try {
+        assert.equal((await appState(page)).error, null);
+        assert.notEqual(await last(page), null);
+        assert.deepEqual(external, []);
+        assert.ok(page.url().startsWith(sub.url));
+      } finally {
+        await context.close();
+      }
+    } finally {
+      await sub.close();
     }
   });
 

@@ -2,7 +2,8 @@
  * Shared helpers for the browser tests and the bench: start/stop `vite preview` on a loopback port,
  * launch the system Chromium (headless, optionally with WebGPU) through playwright-core.
  */
-import { existsSync, mkdirSync } from 'node:fs';
+import { createReadStream, existsSync, mkdirSync, statSync } from 'node:fs';
+import { createServer } from 'node:http';
 import { resolve, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
@@ -36,6 +37,32 @@ export async function startPreview() {
   };
 }
 
+const TYPES = { '.html': 'text/html', '.js': 'text/javascript', '.css': 'text/css', '.json': 'application/json', '.wasm': 'application/wasm', '.onnx': 'application/octet-stream' };
+
+/**
+ * A bare static file server for dist/ mounted under a sub-path (like a GitHub Pages project site),
+ * to check that the build works from any sub-path. Returns { url, close }.
+ */
+export async function startSubpathServer(prefix = '/some/sub/path/') {
+  const dist = resolve(ROOT, 'dist');
+  const server = createServer((req, res) => {
+    const path = decodeURIComponent((req.url ?? '/').split('?')[0]);
+    if (!path.startsWith(prefix)) { res.writeHead(404).end('outside the site'); return; }
+    let file = resolve(dist, `./${path.slice(prefix.length)}`);
+    if (!file.startsWith(dist)) { res.writeHead(403).end(); return; }
+    if (existsSync(file) && statSync(file).isDirectory()) file = resolve(file, 'index.html');
+    if (!existsSync(file)) { res.writeHead(404).end('not found'); return; }
+    const ext = file.slice(file.lastIndexOf('.'));
+    res.writeHead(200, { 'Content-Type': TYPES[ext] ?? 'application/octet-stream', 'Content-Length': statSync(file).size });
+    createReadStream(file).pipe(res);
+  });
+  await new Promise((r) => server.listen(0, '127.0.0.1', r));
+  return {
+    url: `http://127.0.0.1:${server.address().port}${prefix}`,
+    close: () => new Promise((r) => { server.close(() => r()); server.closeAllConnections?.(); }),
+  };
+}
+
 /** Launch headless Chromium; `webgpu: true` adds --enable-unsafe-webgpu (SwiftShader without a GPU). */
 export async function launchBrowser({ webgpu = false, extraArgs = [] } = {}) {
   const args = [
@@ -57,9 +84,14 @@ export async function openApp(browser, url, { query = '', timeout = 90_000, view
   const context = await browser.newContext({ viewport, acceptDownloads: true });
   const page = await context.newPage();
   const logs = [];
+  const external = [];
+  page.on('request', (r) => {
+    const u = r.url();
+    if (!/^(data:|blob:|http:\/\/127\.0\.0\.1[:/])/.test(u)) external.push(u);
+  });
   page.on('console', (m) => logs.push(`[${m.type()}] ${m.text()}`));
   page.on('pageerror', (e) => logs.push(`[pageerror] ${e.message}`));
   await page.goto(url + query);
   await page.waitForFunction(() => window.__actformer && (window.__actformer.isReady || window.__actformer.state().error), null, { timeout });
-  return { context, page, logs };
+  return { context, page, logs, external };
 }

@@ -297,3 +297,107 @@ def test_single_class_dataset_skips_training(tmp_path):
     assert [r["epoch"] for r in rec.meta["history"]] == [0]
     x, _ = rz.sample_windows(rz.make_feeder(data, "test"), 8, rng)
     assert np.isfinite(rec.embed(x)["features"]).all()
+
+
+# --------------------------------------------------------------------------------------------
+# transfer features: a one-class two-person dataset scored by a recognizer of another dataset
+
+
+def write_one_class_2p(path):
+    from actformer.data.dataset import Take, load_dataset, write_dataset
+    rng = np.random.default_rng(11)
+    takes = []
+    for split, n in (("train", 10), ("test", 4)):
+        for i in range(n):  # the partners swing different limbs, as a couple dance would
+            m = np.concatenate([synth_motion(c, 70, rng, 1) for c in (0, 2)])
+            m[1, :, 0, 0] += 0.8
+            takes.append(Take(f"{split}_{i}", 0, split, m))
+    meta = {"dataset": "synth-2p-1c", "persons": 2, "fps": 30,
+            "classes": [{"index": 0, "name": "salsa", "label": "salsa"}]}
+    write_dataset(path, takes, meta, [fk(t.motion, LENGTHS) for t in takes])
+    return load_dataset(path)
+
+
+class ReplaySampler:
+    """'Generates' real training windows (the best a generator can do); frozen: the first frame of
+    each held for all 60 frames (a generator that collapsed to a still pose)."""
+    frames, latent_size, persons = 60, 8, 2
+    class_names = ["salsa"]
+    num_classes = 1
+
+    def __init__(self, dataset, frozen=False):
+        self.feeder, self.frozen = rz.make_feeder(dataset, "train", 60), frozen
+
+    def __call__(self, class_id, noise):
+        rng = np.random.default_rng(int(abs(noise[:, 0, 0].sum()) * 1e6))
+        x, _ = rz.sample_windows(self.feeder, len(class_id), rng)
+        return np.repeat(x[:, :, :1], 60, axis=2) if self.frozen else x
+
+
+@pytest.fixture(scope="module")
+def data2p1c(tmp_path_factory):
+    return write_one_class_2p(tmp_path_factory.mktemp("d2p1c") / "synth-2p-1c.npz")
+
+
+def test_transfer_features_are_per_person_max(rec1):
+    rec, _ = rec1
+    tf = ev.TransferFeatures(rec, "synth-1p")
+    assert tf.description == "transfer: per-person synth-1p ST-GCN, max over persons"
+    rng = np.random.default_rng(4)
+    a = fk(np.stack([synth_motion(0, 60, rng)[0] for _ in range(3)])[:, None], LENGTHS)
+    b = fk(np.stack([synth_motion(2, 60, rng)[0] for _ in range(3)])[:, None], LENGTHS)
+    b[..., 0] += 5.0  # far off: each person is re-centred on its own root
+    pair = np.concatenate([a, b], axis=1)  # (3, 2, 60, 25, 3)
+    fa, fb = rec.embed(a)["features"], rec.embed(b)["features"]
+    np.testing.assert_allclose(tf.embed(pair)["features"], np.maximum(fa, fb), atol=1e-5)
+    np.testing.assert_allclose(tf.embed(pair[:, ::-1])["features"], tf.embed(pair)["features"], atol=1e-6)
+    assert "logits" not in tf.embed(pair)
+    with pytest.raises(ValueError, match="single-person"):
+        ev.TransferFeatures(rz.Recognizer({"concat": rz.STGCN(rz.RecognizerConfig(persons=2, **TINY))},
+                                          "0" * 64, ["a"], 60))
+
+
+def test_transfer_fid_separates_replay_from_frozen_pose(rec1, data2p1c):
+    rec, _ = rec1
+    cfg = ev.EvalConfig(samples_per_class=40, repeats=2, batch_size=40, stat_windows=120)
+    kw = dict(progress=False, transfer=True, recognizer_dataset="synth-1p")
+    good = ev.evaluate(ReplaySampler(data2p1c), data2p1c, rec, cfg, **kw)
+    frozen = ev.evaluate(ReplaySampler(data2p1c, frozen=True), data2p1c, rec, cfg, **kw)
+    g, f = good["generated"], frozen["generated"]
+    assert g["fid_train"]["mean"] < 0.25 * f["fid_train"]["mean"]
+    assert g["fid_test"]["mean"] < 0.5 * f["fid_test"]["mean"]
+    assert g["fid_train"]["mean"] < 3 * good["real"]["fid_train"]["mean"] + 1.0  # near the real floor
+    assert g["accuracy"] is None and good["real"]["accuracy"] is None  # n/a, not a fake 1
+    assert good["per_class_accuracy"] is None and "transfer" in good["accuracy_note"]
+    assert "fid_agg_train" not in g  # the transfer features are already per person
+    assert all(np.isfinite(g[k]["mean"]) for k in ("diversity", "multimodality"))
+    assert good["features"] == "transfer: per-person synth-1p ST-GCN, max over persons"
+    assert good["recognizer"]["mode"] == "transfer"
+    assert good["recognizer"]["class_names"] == ["left", "right", "legs"]
+    assert good["dataset"]["sha256"] == data2p1c.sha256
+
+
+def test_transfer_cli_checks_the_recognizers_own_dataset(rec1, data1, data2p1c, tmp_path, monkeypatch, capsys):
+    _, rec_path = rec1
+    monkeypatch.setattr(ev, "_load_sampler", lambda p: ReplaySampler(data2p1c))
+    args = ["--model", "fake.onnx", "--data", str(data2p1c.path), "--recognizer", str(rec_path),
+            "--samples-per-class", "20", "--repeats", "2", "--batch-size", "20", "--stat-windows", "40"]
+    # without --transfer the recognizer is checked against the evaluated dataset: stale
+    with pytest.raises(rz.StaleRecognizerError):
+        ev.main(args)
+    # --transfer with a file that is not the recognizer's training data: stale too
+    with pytest.raises(rz.StaleRecognizerError):
+        ev.main(args + ["--transfer", str(data2p1c.path)])
+    out, plot = tmp_path / "res.json", tmp_path / "res.png"
+    ev.main(args + ["--transfer", str(data1.path), "--out", str(out), "--plot", str(plot)])
+    table = capsys.readouterr().out
+    acc_line = next(line for line in table.splitlines() if line.startswith("accuracy "))
+    assert acc_line.split()[1:] == ["n/a", "n/a"]
+    assert "features: transfer: per-person synth-1p ST-GCN, max over persons" in table
+    res = json.loads(out.read_text())
+    assert res["generated"]["accuracy"] is None and res["real"]["accuracy"] is None
+    assert res["recognizer"]["dataset_sha256"] == data1.sha256 != res["dataset"]["sha256"]
+    assert res["recognizer"]["dataset"] == "synth-1p" and res["recognizer"]["path"] == str(rec_path)
+    assert res["features"].startswith("transfer: per-person synth-1p")
+    assert np.isfinite(res["generated"]["fid_train"]["mean"])
+    assert plot.stat().st_size > 10_000

@@ -144,6 +144,7 @@ describe('BVH', () => {
         if (!bone) throw new Error(`BVH lacks joint ${skeleton.names[j]}`);
         return bone.getWorldPosition(new THREE.Vector3()).multiplyScalar(1 / 100); // cm → m
       }, motion, 0, [p]);
+      if (process.env.SHOW_ERR) console.log(`BVH max joint error ${source} person ${p}: ${(err * 1000).toFixed(3)} mm`);
       expect(err, `${source}, person ${p}`).toBeLessThanOrEqual(0.01);
     }
   });

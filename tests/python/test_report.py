@@ -1,0 +1,113 @@
+"""The README picture: python -m actformer.report on an exported ONNX model, and its layout."""
+import numpy as np
+import pytest
+import torch
+import yaml
+from PIL import Image
+
+from actformer import export as E
+from actformer import report as R
+from actformer import train as T
+from actformer.data.render import COLOURS
+
+torch.set_num_threads(1)
+
+
+def _rgb(path):
+    return np.asarray(Image.open(path).convert("RGB"), np.int16)
+
+
+def _has_colour(img, hex_colour, tol=40, min_pixels=20):
+    rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
+    return int((np.abs(img - rgb).max(axis=-1) < tol).sum()) >= min_pixels
+
+
+@pytest.fixture(scope="module")
+def exported_onnx(tmp_path_factory):
+    from conftest import make_dataset
+    tmp = tmp_path_factory.mktemp("report")
+    data = make_dataset(tmp / "d.npz", persons=2, num_classes=3)
+    cfg = {"name": "tiny", "data": str(data),
+           "model": {"persons": 2, "num_classes": 3, "embed_dim": 32, "num_heads": 4, "depth": 1},
+           "train": {"batch_size": 4, "ema": 0.9}}
+    (tmp / "c.yaml").write_text(yaml.safe_dump(cfg))
+    assert T.main(["--config", str(tmp / "c.yaml"), "--steps", "2", "--out", str(tmp / "run"), "--no-progress"]) == 0
+    E.export(tmp / "run" / "last.pt", tmp / "models" / "tiny", title="Tiny", fixtures_dir=tmp / "fixtures",
+             fp16=False, quiet=True)
+    return tmp / "models" / "tiny.onnx"
+
+
+def test_report_cli_renders_the_onnx_model(exported_onnx, tmp_path, capsys):
+    out = tmp_path / "images" / "tiny.png"
+    info = R.main(["--model", str(exported_onnx), "--out", str(out), "--frames", "4", "--seed", "3", "--gif"])
+    assert "wrote" in capsys.readouterr().out
+    assert info["columns"] == 1 and info["rows"] == 3 and info["frames"] == [0, 20, 39, 59]
+    img = _rgb(out)
+    assert img.shape[:2] == tuple(info["size_px"][::-1])
+    ink = (img < 200).any(axis=-1).mean()
+    assert 0.005 < ink < 0.5  # drawn, and not a solid block
+    assert _has_colour(img, COLOURS[1])  # person 2 (drawn over person 1 where they overlap)
+    gif = Image.open(out.with_suffix(".gif"))
+    assert gif.n_frames == 30  # 60 frames at 30 fps shown at 15 fps
+    # the picture is the ONNX model's output for the app's seeded noise
+    from actformer.sampling import load_sampler
+    s = load_sampler(exported_onnx)
+    j = R.sample_classes(s, seed=3)
+    assert j.shape == (3, 2, 60, 25, 3)
+    from actformer.noise import seeded_noise
+    np.testing.assert_allclose(j[1], s(np.array([1]), seeded_noise(3, 1, 120, 60))[0], atol=1e-6)
+
+
+class WalkingCouples:
+    """16 classes of two persons 1 m apart; class c walks along z at c * 0.1 m/s... up to 1.5 m/s."""
+    frames, latent_size, persons = 60, 4, 2
+    num_classes = 16
+    class_names = [f"class{c}" for c in range(16)]
+    meta = {"title": "sixteen", "fps": 30,
+            "classes": [{"index": c, "name": f"class{c}", "label": f"Class {c} label"} for c in range(16)]}
+
+    def __call__(self, class_id, noise):
+        from conftest import REST_POSE
+        t = np.arange(60) / 30.0
+        out = np.repeat(REST_POSE[None, None, None], len(class_id), 0).repeat(2, 1).repeat(60, 2).copy()
+        out[:, 1, ..., 0] += 1.0
+        for b, c in enumerate(class_id):
+            out[b, :, :, :, 2] += (0.1 * c * t)[None, :, None]
+            out[b, :, :, 9:12, 1] += 0.2 * np.sin(2 * np.pi * t)[None, :, None]  # wave an arm
+        return out.astype(np.float32)
+
+
+def test_sixteen_classes_fit_two_columns(tmp_path):
+    out = tmp_path / "sixteen.png"
+    info = R.render_report(WalkingCouples(), out, n_frames=6)
+    assert (info["columns"], info["rows"]) == (2, 8)
+    w, h = info["size_px"]
+    assert w < 1800 and h < 1800  # one readable README image
+    img = _rgb(out)
+    assert _has_colour(img, COLOURS[0]) and _has_colour(img, COLOURS[1])  # both persons, own colours
+    assert R.layout(8) == (1, 8) and R.layout(9) == (2, 5) and R.layout(1) == (1, 1)
+
+
+def test_camera_looks_across_the_motion_and_follows_long_walks():
+    # a couple side by side along x: the screen axis is x (turned by the azimuth)
+    rng = np.random.default_rng(0)
+    pts = np.zeros((2, 10, 25, 3))
+    pts[1, ..., 0] = 1.0
+    pts[..., 1] = rng.uniform(0, 1.7, pts.shape[:-1])
+    h = R.camera(pts, azimuth_deg=0.0)
+    np.testing.assert_allclose(np.abs(h), [1, 0], atol=1e-9)
+    h20 = R.camera(pts, azimuth_deg=20.0)
+    assert np.degrees(np.arccos(abs(h20 @ h))) == pytest.approx(20.0)
+    # a walk along z: seen from the side (screen axis along z)
+    walk = np.zeros((1, 60, 25, 3))
+    walk[..., 2] = np.linspace(0, 3, 60)[:, None]
+    walk[..., 0] = rng.uniform(-0.2, 0.2, walk.shape[:-1])
+    assert abs(R.camera(walk, 0.0)[1]) > 0.99
+    # a 3 m walk is followed, shifting the same-size window; standing in place is not
+    screen = R.project(walk + rng.uniform(0, 0.3, walk.shape), R.camera(walk, 0.0))
+    xlims, ylim, tracked = R.view(screen)
+    widths = {round(b - a, 9) for a, b in xlims}
+    assert tracked and len(widths) == 1 and abs(xlims[-1][0] - xlims[0][0]) > 2.5
+    assert ylim[0] < 0 and (xlims[0][1] - xlims[0][0]) / (ylim[1] - ylim[0]) == pytest.approx(R.PANEL_W / R.PANEL_H)
+    xlims, _, tracked = R.view(screen[:, :1].repeat(60, axis=1))
+    assert not tracked and len(set(xlims)) == 1
