@@ -6,14 +6,17 @@
 The model is run through `load_sampler`, so an .onnx file gives exactly what the browser runs, with
 the browser's seeded noise (docs/contract.md): every row uses seed --seed, as the app would for that
 class. Each row shows --frames frames spread over the sequence, all persons in their own colours
-(left limbs lighter), ground line at y = 0, one orthographic camera and one set of axes for the
-whole row: it looks along the horizontal direction the row's motion spreads least, turned by
---azimuth degrees for some depth, so a walk is seen from the side and a couple side by side. More
-than 8 classes are laid out in columns of rows (16 classes: 2 x 8). --gif also writes an animated
-GIF of the first class with the same camera (default: the PNG's path with .gif).
+(left limbs lighter), ground line at y = 0 with ticks every 0.5 m, one orthographic camera and one
+set of axes for the whole row: it looks along the horizontal direction the take spreads least,
+turned by --azimuth degrees for some depth, so a walk is seen from the side and a couple side by
+side. Only where persons travel far (a fixed view 1.5x wider than the persons) does the camera
+follow them sideways, at the same scale (the ground ticks then show the travel). More than 8
+classes are laid out in columns of rows (16 classes: 2 x 8). --gif also writes an animated GIF of
+the first class with the same camera (default: the PNG's path with .gif).
 """
 import argparse
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +33,10 @@ def sample_classes(sampler, seed=0):
     """joints (C, P, T, 25, 3) of every class, each from the noise of `seed` (the app's noise)."""
     C = sampler.num_classes
     noise = np.repeat(seeded_noise(seed, 1, sampler.latent_size, sampler.frames), C, axis=0)
-    return np.asarray(sampler(np.arange(C, dtype=np.int64), noise), np.float64)
+    joints = np.asarray(sampler(np.arange(C, dtype=np.int64), noise), np.float64)
+    if not np.isfinite(joints).all():
+        raise ValueError("the model's joints are not all finite (a diverged checkpoint?)")
+    return joints
 
 
 def camera(joints, azimuth_deg=20.0):
@@ -127,16 +133,30 @@ def render_report(sampler, out, seed=0, n_frames=6, title=None, azimuth=20.0, dp
     col_w = n * PANEL_W
     row_h = LABEL_H + PANEL_H
     fig_w = 2 * MARGIN + cols * col_w + (cols - 1) * COL_GAP
-    header = HEADER + (0.2 if P > 1 else 0.0)
+    rows_view = []  # (screen, xlims, ylim, tracked) of every class
+    for c in range(C):
+        screen = project(joints[c][:, frames], camera(joints[c], azimuth))  # camera from the whole take
+        rows_view.append((screen, *view(screen)))
+    any_tracked = any(r[3] for r in rows_view)
+    meta = sampler.meta
+    head = title or meta.get("title") or meta.get("id") or "model"
+    sub = (f"seed {seed}, frames {', '.join(map(str, frames))} of {T} ({meta.get('fps', 30)} fps); one camera "
+           f"per row, ground at y = 0, ticks every {GROUND_TICK_M:g} m"
+           + ("; the camera follows travelling persons" if any_tracked else ""))
+    sub = textwrap.wrap(sub, width=max(40, int(fig_w * 15)))  # about 15 characters an inch at 8 pt
+    header = HEADER + 0.14 * (len(sub) - 1) + (0.2 if P > 1 else 0.0)
     fig_h = header + rows * row_h + MARGIN
     fig = plt.figure(figsize=(fig_w, fig_h))
-    any_tracked = False
-    for c in range(C):
+    fig.text(0.5, 1 - 0.1 / fig_h, head, ha="center", va="top", fontsize=11, weight="bold")
+    fig.text(0.5, 1 - 0.32 / fig_h, "\n".join(sub), ha="center", va="top", fontsize=8, color="0.3",
+             linespacing=1.3)
+    if P > 1:  # person colour key, on the line below, centred
+        key_y = 1 - (0.52 + 0.14 * (len(sub) - 1)) / fig_h
+        for p in range(P):
+            fig.text(0.5 + (p - (P - 1) / 2) * 0.8 / fig_w, key_y, f"\u2014 person {p + 1}", ha="center",
+                     va="top", fontsize=8, color=COLOURS[p % len(COLOURS)], weight="bold")
+    for c, (screen, xlims, ylim, _) in enumerate(rows_view):
         col, row = divmod(c, rows)
-        h = camera(joints[c][:, frames], azimuth)
-        screen = project(joints[c][:, frames], h)  # (P, n, 25, 3)
-        xlims, ylim, tracked = view(screen)
-        any_tracked |= tracked
         x0 = MARGIN + col * (col_w + COL_GAP)
         y0 = fig_h - header - (row + 1) * row_h  # bottom of this row's panels, inches
         fig.text(x0 / fig_w, (y0 + PANEL_H + 0.05) / fig_h, f"{c}  {labels[c]}", fontsize=9,
@@ -145,20 +165,6 @@ def render_report(sampler, out, seed=0, n_frames=6, title=None, azimuth=20.0, dp
             ax = fig.add_axes([(x0 + k * PANEL_W) / fig_w, y0 / fig_h, PANEL_W / fig_w, PANEL_H / fig_h])
             _draw(ax, screen[:, k], 0, 1)
             _style(ax, xlims[k], ylim)
-    meta = sampler.meta
-    head = title or meta.get("title") or meta.get("id") or "model"
-    fps = meta.get("fps", 30)
-    fig.text(0.5, 1 - 0.1 / fig_h, head, ha="center", va="top", fontsize=11, weight="bold")
-    sub = (f"seed {seed}, frames {', '.join(map(str, frames))} of {T} ({fps} fps); one camera per row, "
-           f"ground at y = 0, ticks every {GROUND_TICK_M:g} m"
-           + ("; the camera follows travelling persons" if any_tracked else ""))
-    fig.text(0.5, 1 - 0.32 / fig_h, sub, ha="center", va="top", fontsize=8, color="0.3")
-    if P > 1:  # person colour key, a third header line, centred
-        names = [f"person {p + 1}" for p in range(P)]
-        step = 0.8 / fig_w  # inches per key entry, as a figure fraction
-        for p, name in enumerate(names):
-            fig.text(0.5 + (p - (P - 1) / 2) * step, 1 - 0.52 / fig_h, f"\u2014 {name}", ha="center",
-                     va="top", fontsize=8, color=COLOURS[p % len(COLOURS)], weight="bold")
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
