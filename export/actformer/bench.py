@@ -2,14 +2,16 @@
 
     python -m actformer.bench train --config ntu120_2p [--cycles 3] [--warmup 1]
       seconds per training cycle (4 D + 1 G steps, batch 64) and samples/s: the straightforward
-      reference loop (fp32, separate real/fake D passes, one G call per D step) against the
-      optimised trainer (batched fakes, one D pass for real+fake, optional bf16).
+      reference (fp32, separate real/fake D passes, loop Adam, permute+einsum graph conv) against
+      the optimised trainer (one D pass for real+fake, permute-free graph conv with a bmm path for
+      few joints, fused Adam, bf16 autocast with fp32 attention and spectral norm).
     python -m actformer.bench infer --model public/models/ID.onnx
       time per sample for onnxruntime (CPU) and PyTorch (B=1 and B=8).
 """
 import argparse
 import json
 import time
+import types
 
 import numpy as np
 import torch
@@ -34,6 +36,25 @@ class _SyntheticFeeder:
         return np.ones(self.classes, dtype=np.int64)
 
 
+def _straightforward_graph_conv(self, x):
+    """The first, straightforward NodeGraphConv: [N, V, C, T] permuted to the conv layout and back,
+    hop aggregation by einsum. Same maths as the optimised module (checked in tests)."""
+    n, v, c, t = x.shape
+    x = x.permute(0, 2, 3, 1).contiguous()                      # [N, C, T, V] between layers
+    h = self.conv(x.permute(0, 3, 1, 2).reshape(n, v * c, t))
+    h = h.view(n, v, self.num_hops, self.out_ch, h.shape[-1])
+    a = self.A.view(self.out_nodes, v, self.num_hops).permute(2, 0, 1)
+    y = torch.einsum("nvkct,kwv->nctw", h, a)
+    return y.permute(0, 3, 1, 2)
+
+
+def straightforward_discriminator(cfg):
+    d = Discriminator(cfg)
+    for layer in d.layers:
+        layer.forward = types.MethodType(_straightforward_graph_conv, layer)
+    return d
+
+
 def reference_cycle(G, D, opt_g, opt_d, feeder, cfg, rng):
     """The straightforward loop: per D step a fresh G call, real and fake through D separately."""
     m, t = cfg.model, cfg.train
@@ -54,7 +75,6 @@ def reference_cycle(G, D, opt_g, opt_d, feeder, cfg, rng):
 
 
 def bench_train(args):
-    import types
     from .train import Trainer
     cfg = load_config(args.config)
     if args.threads:
@@ -73,7 +93,7 @@ def bench_train(args):
 
     results = {}
     torch.manual_seed(0)
-    G, D = Generator(m), Discriminator(m)
+    G, D = Generator(m), straightforward_discriminator(m)
     og = torch.optim.Adam(G.parameters(), t.lr_g, betas=tuple(t.betas))
     od = torch.optim.Adam(D.parameters(), t.lr_d, betas=tuple(t.betas))
     results["reference_fp32"] = timed(lambda: reference_cycle(G, D, og, od, feeder, cfg, rng))

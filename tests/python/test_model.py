@@ -127,3 +127,15 @@ def test_bad_configs_name_the_key(bad, message):
 def test_missing_config_lists_packaged_ones():
     with pytest.raises(ConfigError, match="ntu120_2p"):
         load_config("no_such_config")
+
+
+def test_optimised_graph_conv_equals_straightforward():
+    from actformer.bench import straightforward_discriminator
+    cfg = ModelConfig(persons=2, num_classes=3)
+    torch.manual_seed(0)
+    fast = Discriminator(cfg).eval()
+    slow = straightforward_discriminator(cfg).eval()
+    slow.load_state_dict(fast.state_dict())
+    assert any(layer.use_bmm for layer in fast.layers) and not all(layer.use_bmm for layer in fast.layers)
+    x, y = torch.randn(3, 6, 25, 60), torch.tensor([0, 1, 2])
+    assert torch.allclose(fast(x, y), slow(x, y), atol=1e-5)
