@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Ship a trained model: compact snapshot, ONNX export, evaluation of the exported ONNX (what the
+# browser runs), re-export with the metrics embedded in its metadata, README picture.
+# Usage: scripts/ship-model.sh ID CONFIG TITLE RECOGNIZER [TRANSFER_DATASET]
+#   e.g. scripts/ship-model.sh bandai-1p bandai_1p "Bandai-Namco: 16 actions" recognizers/bandai-1p.pt
+set -euo pipefail
+cd "$(dirname "$0")/.."
+id=$1 config=$2 title=$3 recognizer=$4 transfer=${5:-}
+py=.venv/bin/python
+run=${ACTFORMER_RUNS:-$HOME/.cache/actformer/runs}/$id
+data=datasets/$id.npz
+mkdir -p checkpoints docs/images docs/results
+ckpt=$run/last.pt
+[ -f "$ckpt" ] || ckpt=checkpoints/$id.pt
+$py -m actformer.snapshot "$ckpt" --out checkpoints/$id.pt
+$py -m actformer.export --checkpoint "$ckpt" --out public/models/$id --title "$title"
+extra=()
+[ -n "$transfer" ] && extra=(--transfer "$transfer")
+$py -m actformer.evaluate --model public/models/$id.onnx --data "$data" --recognizer "$recognizer" "${extra[@]}" \
+  --out docs/results/$id.json --plot docs/images/$id-metrics.png ${EVAL_ARGS:-}
+$py -m actformer.export --checkpoint "$ckpt" --out public/models/$id --title "$title" --evaluation docs/results/$id.json
+$py -m actformer.report --model public/models/$id.onnx --out docs/images/$id.png --gif docs/images/$id.gif
+cp "$run/loss.png" docs/images/$id-loss.png 2>/dev/null || true
+cp "$run/log.csv" docs/results/$id-train-log.csv 2>/dev/null || true
