@@ -13,12 +13,12 @@ mkdir -p checkpoints docs/images docs/results
 ckpt=$run/last.pt
 [ -f "$ckpt" ] || ckpt=checkpoints/$id.pt
 $py -m actformer.snapshot "$ckpt" --out checkpoints/$id.pt
-$py -m actformer.export --checkpoint "$ckpt" --out public/models/$id --title "$title"
+$py -m actformer.export --checkpoint "$ckpt" --out public/models/$id --title "$title" ${EXPORT_ARGS:-}
 extra=()
 [ -n "$transfer" ] && extra=(--transfer "$transfer")
 $py -m actformer.evaluate --model public/models/$id.onnx --data "$data" --recognizer "$recognizer" "${extra[@]}" \
   --out docs/results/$id.json --plot docs/images/$id-metrics.png ${EVAL_ARGS:-}
-$py -m actformer.export --checkpoint "$ckpt" --out public/models/$id --title "$title" --evaluation docs/results/$id.json
+$py -m actformer.export --checkpoint "$ckpt" --out public/models/$id --title "$title" ${EXPORT_ARGS:-} --evaluation docs/results/$id.json
 $py -m actformer.report --model public/models/$id.onnx --out docs/images/$id.png --gif docs/images/$id.gif
 cp "$run/loss.png" docs/images/$id-loss.png 2>/dev/null || true
 cp "$run/log.csv" docs/results/$id-train-log.csv 2>/dev/null || true
