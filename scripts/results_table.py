@@ -47,6 +47,9 @@ def main(ids):
     readme = ROOT / "README.md"
     text = readme.read_text()
     body = "<!-- results:start -->\n## Results (shipped models, measured on the exported ONNX)\n\n" + \
+           "Recognizer: `recognizers/bandai-1p-w16.pt`, an ST-GCN narrowed to width 16 (64-d features) so it trains " \
+           "on this CPU (see `recognizers/README.md`); FIDs are therefore not comparable with the paper's. " \
+           "The real-data column is real test windows scored the same way: the reference to read every number against.\n\n" + \
            "\n".join(section(i) for i in ids) + "<!-- results:end -->"
     if "<!-- results:start -->" in text:
         text = re.sub(r"<!-- results:start -->.*<!-- results:end -->", lambda m: body, text, flags=re.S)
