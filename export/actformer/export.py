@@ -8,7 +8,6 @@ tests/fixtures/noise-golden.json, and adds ID to public/models/manifest.json. on
 against PyTorch before anything is written; every file is written to a temporary name then renamed.
 """
 import argparse
-import copy
 import hashlib
 import json
 import os
@@ -51,11 +50,10 @@ def sha256_bytes(data: bytes):
     return hashlib.sha256(data).hexdigest()
 
 
-def inference_generator(ckpt, cfg, use_ema=True):
+def inference_generator(ckpt, use_ema=True, where="checkpoint"):
     """EMA generator when the checkpoint has one, else the trained one with spectral norm folded."""
-    from .train import load_generator
-    gen, _, _ = load_generator(ckpt["_path"], use_ema=use_ema)
-    gen = copy.deepcopy(gen).eval()
+    from .train import generator_from_checkpoint
+    gen, _ = generator_from_checkpoint(ckpt, use_ema, where)
     return fold_spectral_norm(gen)
 
 
@@ -125,7 +123,6 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
     from .config import from_dict
     log = (lambda *a: None) if quiet else (lambda *a: print("[export]", *a, file=sys.stderr))
     ckpt = load_checkpoint(checkpoint)
-    ckpt["_path"] = checkpoint
     cfg = from_dict(ckpt["config"], where=f"{checkpoint}: config")
     m = cfg.model
     out_prefix = Path(out_prefix)
@@ -133,7 +130,7 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
     fixtures_dir = Path(fixtures_dir or REPO_ROOT / "tests" / "fixtures")
     manifest = Path(manifest or out_prefix.parent / "manifest.json")
     base_meta = meta_from_checkpoint(ckpt, cfg)
-    gen = inference_generator(ckpt, cfg, use_ema=use_ema)
+    gen = inference_generator(ckpt, use_ema=use_ema, where=str(checkpoint))
     model = JointsModel(gen, base_meta["limb_lengths"]).eval()
 
     data = onnx_bytes(model, m.persons, m.latent_size, m.frames)

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from .skeleton import FOOT_JOINTS, FK_ORDER, NUM_JOINTS, PARENTS
+from .skeleton import FOOT_JOINTS, NUM_JOINTS, fk
 
 
 class JointsModel(nn.Module):
@@ -28,11 +28,7 @@ class JointsModel(nn.Module):
         # has exactly the metadata length (what the viewer and the exporters rely on).
         limbs = motion[..., 1:, :]
         motion = torch.cat([motion[..., :1, :], limbs / limbs.norm(dim=-1, keepdim=True).clamp_min(1e-8)], dim=-2)
-        pos = [None] * NUM_JOINTS
-        pos[0] = motion[..., 0, :]
-        for j in FK_ORDER[1:]:
-            pos[j] = pos[PARENTS[j]] + self.limb_lengths[j] * motion[..., j, :]
-        joints = torch.stack(pos, dim=-2)
+        joints = fk(motion, self.limb_lengths)
         if self.ground:  # lowest foot over the whole sample (all persons) at y = 0
             feet_y = joints[..., FOOT_JOINTS, 1]
             floor = feet_y.amin(dim=(1, 2, 3), keepdim=True)        # [B, 1, 1, 1]

@@ -99,17 +99,23 @@ def load_checkpoint(path):
     return ckpt
 
 
-def load_generator(path, use_ema=True):
-    """(generator in eval mode, Config, checkpoint dict) from a checkpoint or snapshot."""
-    ckpt = load_checkpoint(path)
-    cfg = from_dict(ckpt["config"], where=f"{path}: config")
+def generator_from_checkpoint(ckpt, use_ema=True, where="checkpoint"):
+    """(generator in eval mode, Config) from an already loaded checkpoint or snapshot."""
+    cfg = from_dict(ckpt["config"], where=f"{where}: config")
     if use_ema and ckpt.get("G_ema") is not None:
         gen = plain_generator(cfg.model)
         gen.load_state_dict({k: v.float() for k, v in ckpt["G_ema"].items()})
     else:
         gen = Generator(cfg.model)
         gen.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["G"].items()})
-    return gen.eval(), cfg, ckpt
+    return gen.eval(), cfg
+
+
+def load_generator(path, use_ema=True):
+    """(generator in eval mode, Config, checkpoint dict) from a checkpoint or snapshot file."""
+    ckpt = load_checkpoint(path)
+    gen, cfg = generator_from_checkpoint(ckpt, use_ema, where=str(path))
+    return gen, cfg, ckpt
 
 
 # ---------------------------------------------------------------------------------------------
