@@ -4,7 +4,8 @@
       seconds per training cycle (4 D + 1 G steps, batch 64) and samples/s: the straightforward
       reference (fp32, separate real/fake D passes, loop Adam, permute+einsum graph conv) against
       the optimised trainer (one D pass for real+fake, permute-free graph conv with a bmm path for
-      few joints, fused Adam, bf16 autocast with fp32 attention and spectral norm).
+      few joints, the final conv as one matmul, matmul attention for the I-Former's few persons,
+      fused Adam, bf16 autocast with fp32 attention and spectral norm).
     python -m actformer.bench infer --model public/models/ID.onnx
       time per sample for onnxruntime (CPU) and PyTorch (B=1 and B=8).
 """
@@ -19,7 +20,7 @@ import torch.nn.functional as F
 
 from .config import load_config
 from .discriminator import Discriminator
-from .generator import Generator, motion_to_channels
+from .generator import Attention, Generator, motion_to_channels
 
 
 class _SyntheticFeeder:
@@ -48,15 +49,37 @@ def _straightforward_graph_conv(self, x):
     return y.permute(0, 3, 1, 2)
 
 
+def _straightforward_final_conv(self, h):
+    """The Conv2d itself on the [B, C, T, V] layout -> [B, T', 512]."""
+    return self.final_conv(h.permute(0, 2, 3, 1)).flatten(2).transpose(1, 2)
+
+
 def straightforward_discriminator(cfg):
     d = Discriminator(cfg)
     for layer in d.layers:
         layer.forward = types.MethodType(_straightforward_graph_conv, layer)
+    d._final_conv = types.MethodType(_straightforward_final_conv, d)
     return d
 
 
+def _straightforward_attention(self, x):
+    """Fused attention for every sequence length, in the input's dtype."""
+    n, length, d = x.shape
+    q, k, v = self.qkv(x).view(n, length, 3, self.num_heads, d // self.num_heads).permute(2, 0, 3, 1, 4)
+    return self.proj(F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(n, length, d))
+
+
+def straightforward_generator(cfg):
+    g = Generator(cfg)
+    for m in g.modules():
+        if isinstance(m, Attention):
+            m.forward = types.MethodType(_straightforward_attention, m)
+    return g
+
+
 def reference_cycle(G, D, opt_g, opt_d, feeder, cfg, rng):
-    """The straightforward loop: per D step a fresh G call, real and fake through D separately."""
+    """The straightforward loop: per D step a fresh G call, real and fake through D separately,
+    fp32, oneDNN's convolutions and PyTorch's fused attention as they come."""
     m, t = cfg.model, cfg.train
     b = t.batch_size
     for _ in range(t.d_steps):
@@ -93,7 +116,7 @@ def bench_train(args):
 
     results = {}
     torch.manual_seed(0)
-    G, D = Generator(m), straightforward_discriminator(m)
+    G, D = straightforward_generator(m), straightforward_discriminator(m)
     og = torch.optim.Adam(G.parameters(), t.lr_g, betas=tuple(t.betas))
     od = torch.optim.Adam(D.parameters(), t.lr_d, betas=tuple(t.betas))
     results["reference_fp32"] = timed(lambda: reference_cycle(G, D, og, od, feeder, cfg, rng))

@@ -77,8 +77,18 @@ class Discriminator(nn.Module):
         h = torch.cat([x, flow], 2)
         for layer in self.layers:
             h = F.leaky_relu(layer(h), 0.2)
-        h = h.permute(0, 2, 3, 1)                                   # [B, C, T, V] for the final conv
-        # fp32: oneDNN's bf16 Conv2d returns non-finite values for this shape at batch >= 32 (CPU)
-        with torch.autocast(h.device.type, enabled=False):
-            h = F.leaky_relu(self.final_conv(h.float()), 0.2).sum(dim=(2, 3))  # sum over time and space
+        h = F.leaky_relu(self._final_conv(h), 0.2).sum(dim=1)      # sum over time (and space)
         return self.linear(h).squeeze(1) + (self.class_embed(class_id) * h).sum(1)
+
+    def _final_conv(self, h):
+        """The Conv2d over (all 5 joints x 4 frames), stride 2 in time, as one matmul over unfolded
+        time windows: [B, V, C, T] -> [B, T', 512]. Same maths as self.final_conv on [B, C, T, V];
+        oneDNN's Conv2d for this shape took ~0.4 s of a 2 s cycle (fp32 fwd+bwd; its bf16 kernel
+        returned non-finite values at batch >= 32), the matmul is ~20x faster."""
+        conv = self.final_conv
+        (kt, kv), (st, _) = conv.kernel_size, conv.stride
+        b, v, c, _ = h.shape
+        assert kv == v, "the final conv spans all joints"
+        cols = h.unfold(3, kt, st)                                  # [B, V, C, T', kt]
+        cols = cols.permute(0, 3, 2, 4, 1).reshape(b, cols.shape[3], c * kt * v)  # (c, kt, v) like the weight
+        return F.linear(cols, conv.weight.view(conv.out_channels, -1), conv.bias)

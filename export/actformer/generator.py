@@ -30,10 +30,15 @@ class Attention(nn.Module):
     def forward(self, x):  # (N, L, D): attention along L
         n, length, d = x.shape
         qkv = self.qkv(x).view(n, length, 3, self.num_heads, d // self.num_heads).permute(2, 0, 3, 1, 4)
-        # Fused attention in fp32 even under bf16 autocast: PyTorch's CPU flash kernel is 3-6x
-        # slower in bf16 for these short sequences (61 frames, 2 persons) than in fp32.
+        # fp32 even under bf16 autocast: PyTorch's CPU flash kernel is 3-6x slower in bf16 for
+        # these short sequences (61 frames). For the I-Former's few persons plain matmuls are 2x
+        # faster than the flash kernel, whose cost is per sequence (same maths).
         with torch.autocast(x.device.type, enabled=False):
-            y = F.scaled_dot_product_attention(qkv[0].float(), qkv[1].float(), qkv[2].float())
+            q, k, v = qkv.float().unbind(0)
+            if length <= 8:
+                y = (q @ k.transpose(-2, -1) * q.shape[-1] ** -0.5).softmax(-1) @ v
+            else:
+                y = F.scaled_dot_product_attention(q, k, v)
         return self.proj(y.transpose(1, 2).reshape(n, length, d))
 
 

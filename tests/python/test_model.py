@@ -139,3 +139,27 @@ def test_optimised_graph_conv_equals_straightforward():
     assert any(layer.use_bmm for layer in fast.layers) and not all(layer.use_bmm for layer in fast.layers)
     x, y = torch.randn(3, 6, 25, 60), torch.tensor([0, 1, 2])
     assert torch.allclose(fast(x, y), slow(x, y), atol=1e-5)
+
+
+def test_optimised_generator_equals_straightforward():
+    # the I-Former's matmul attention and the T-Former's fused kernel against fused attention everywhere
+    from actformer.bench import straightforward_generator
+    cfg = ModelConfig(persons=3, num_classes=3)
+    torch.manual_seed(0)
+    fast = Generator(cfg).eval()
+    slow = straightforward_generator(cfg).eval()
+    slow.load_state_dict(fast.state_dict())
+    y, z = torch.tensor([0, 1, 2]), torch.randn(3, cfg.latent_size, cfg.frames)
+    assert torch.allclose(fast(y, z), slow(y, z), atol=1e-5)
+
+
+def test_final_conv_matmul_is_finite_under_bf16():
+    # oneDNN's bf16 Conv2d returned non-finite values for this shape at batch >= 32
+    torch.manual_seed(0)
+    d = Discriminator(ModelConfig(persons=2, num_classes=3)).eval()
+    h = torch.randn(64, 5, 256, 7)
+    ref = d.final_conv(h.permute(0, 2, 3, 1)).flatten(2).transpose(1, 2)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = d._final_conv(h).float()
+    assert torch.isfinite(out).all()
+    assert (out - ref).abs().max() < 0.02 * ref.abs().max()
