@@ -63,7 +63,7 @@ function feeds(Tensor, batch, seed = 1) {
 
 async function timeSession(session, Tensor, batch) {
   const f = feeds(Tensor, batch);
-  for (let i = 0; i < 2; i++) await session.run(f); // warm-up
+  await warmUp(() => session.run(f));
   const ms = [];
   const budget = performance.now() + 20_000;
   for (let i = 0; i < RUNS && (i < 3 || performance.now() < budget); i++) {
@@ -72,6 +72,38 @@ async function timeSession(session, Tensor, batch) {
     ms.push(performance.now() - t);
   }
   return median(ms);
+}
+
+/** V8 first runs WASM from its baseline compiler and swaps in optimised code in the background:
+ * time only after >= 2 s of runs (2 warm-up runs measured 33 ms instead of 17 ms at B = 1). */
+async function warmUp(run) {
+  const until = performance.now() + 2000;
+  for (let i = 0; i < 3 || performance.now() < until; i++) await run();
+}
+
+/** The generator's matrix products alone (scripts/gemm-probe.onnx, written by
+ * scripts/make_gemm_probe.py): how close WASM SIMD gets to native on pure GEMM bounds the ratio. */
+async function gemmProbe(ortWeb, ortNode) {
+  const bytes = readFileSync(join(ROOT, 'scripts/gemm-probe.onnx'));
+  const rand = (n) => Float32Array.from({ length: n }, (_, i) => Math.sin(i * 12.9898) * 0.05);
+  const rows = [];
+  for (const M of [122, 976]) { // one sample's tokens (P=2: 2 x 61), and B = 8
+    const flops = 8 * 2 * M * 200 * 600;
+    const out = { M };
+    for (const [name, rt, opts] of [['wasm', ortWeb, { executionProviders: ['wasm'] }], ['node', ortNode, { intraOpNumThreads: 1, interOpNumThreads: 1 }]]) {
+      const s = await rt.InferenceSession.create(bytes, opts);
+      const feed = { x: new rt.Tensor('float32', rand(M * 200), [M, 200]), w1: new rt.Tensor('float32', rand(120000), [200, 600]), w2: new rt.Tensor('float32', rand(120000), [600, 200]) };
+      await warmUp(() => s.run(feed));
+      const ms = [];
+      for (let i = 0; i < 15; i++) { const t = performance.now(); await s.run(feed); ms.push(performance.now() - t); }
+      out[name] = flops / (median(ms) / 1000) / 1e9;
+      await s.release?.();
+    }
+    rows.push(out);
+  }
+  console.log('GEMM alone (the generator\'s [M,200]x[200,600] and [M,600]x[600,200] products, 1 thread):');
+  for (const r of rows) console.log(`  M=${String(r.M).padStart(4)}: WASM ${fmt(r.wasm, 1)} GFLOP/s, node ${fmt(r.node, 1)} GFLOP/s -> web÷node ${fmt(r.node / r.wasm)}× (the floor for a GEMM-bound model)`);
+  console.log('');
 }
 
 /** FLOPs of one B=1 run from an onnxruntime-node profile of the unoptimised graph. */
@@ -135,6 +167,7 @@ async function nodeBench() {
   if (Number.isFinite(flops)) {
     console.log(`FLOPs per sample (MatMul/Gemm/Conv/Einsum, unoptimised graph): ${(flops / 1e9).toFixed(3)} GFLOP  ${Object.entries(byOp).map(([k, v]) => `${k} ${(v / 1e9).toFixed(3)}`).join(', ')}\n`);
   }
+  if (ortNode) await gemmProbe(ortWeb, ortNode);
   const web = await ortWeb.InferenceSession.create(bytes, { executionProviders: ['wasm'], graphOptimizationLevel: 'all' });
   const rows = [];
   const nodes = [];

@@ -71,6 +71,7 @@ export class MotionRenderer {
   private framePosition = 0;
   private resizeObserver?: ResizeObserver;
   private needsLabelUpdate = true;
+  private needsDraw = true;
   private boundsCenter = new THREE.Vector3();
   private boundsRadius = 1;
   private box = new THREE.Box3(new THREE.Vector3(-1, 0, -1), new THREE.Vector3(1, 1.8, 1));
@@ -330,6 +331,18 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
   /** Render one frame (call from the animation loop). */
   render(): void {
     this.controls.update();
+    this.draw();
+  }
+
+  /** Render only when the view changed (camera moved or damping, resize, first frame): while
+   * the page waits for its first motion, drawing an unchanged empty scene 60 times a second
+   * takes CPU from the WASM compile and the model download (with a software GL, most of it). */
+  renderIfChanged(): void {
+    if (this.controls.update() || this.needsDraw) this.draw();
+  }
+
+  private draw(): void {
+    this.needsDraw = false;
     this.renderer.render(this.scene, this.camera);
     if (this.needsLabelUpdate) this.updateLabels();
   }
@@ -342,6 +355,7 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     this.camera.aspect = w / h;
     this.camera.updateProjectionMatrix();
     this.needsLabelUpdate = true;
+    this.needsDraw = true;
   }
 
   dispose(): void {

@@ -184,7 +184,8 @@ function startRenderLoop() {
       r.setFrame(player.tick(dt));
       if (player.frame !== before || !player.playing) syncPlaybar();
     }
-    r.render();
+    if (last) r.render();
+    else r.renderIfChanged();
     if (last && firstMotionAt === null) {
       firstMotionAt = performance.now();
       performance.mark('actformer:first-motion');
@@ -273,12 +274,18 @@ async function selectModel(id: string): Promise<boolean> {
   const old = model;
   model = null;
   updateStatus();
+  let lastPhase = '';
   let fileLabel = useFp16(meta) ? meta.onnx_fp16!.file : meta.onnx.file;
   try {
     const loaded = await ActFormerModel.load({
       baseUrl: MODELS_URL, id, meta, backend: state.backend, allowFp16: state.fp16, signal: abort.signal,
       getOrt, numThreads: numThreads(),
-      onProgress: (p) => { if (loadAbort === abort) showProgress(p, fileLabel); },
+      onProgress: (p) => {
+        if (loadAbort !== abort) return;
+        if (p.phase !== lastPhase) log('load-phase', `${id}: ${p.phase}`); // a timeline in hook.events
+        lastPhase = p.phase;
+        showProgress(p, fileLabel);
+      },
       onBackendChange: (e) => onBackendChange(e),
       onNotice: (text) => { notify(text, 'warn'); fileLabel = meta.onnx.file; },
     });
@@ -694,12 +701,11 @@ async function start() {
   // Start fetching the runtime (the build that will be used) while the catalogue loads.
   const runtime = (async () => {
     const gpu = backendParam.value !== 'wasm' && await probeWebGPU();
+    log('webgpu-probe', gpu ? 'adapter found' : 'no adapter');
     await warmUp(gpu ? 'webgpu' : 'wasm');
+    log('runtime', `onnxruntime ${gpu ? 'WebGPU' : 'WASM'} build initialised`);
   })().catch((e) => log('warmup', `runtime warm-up failed: ${errorText(e)}`));
-  const catalogue = loadCatalogue();
-  initRenderer();
-  log('renderer', 'ready');
-  await catalogue;
+  await loadCatalogue();
   log('catalogue', `${manifestIds.length} models`);
   const usable = manifestIds.filter((id) => models.get(id)?.meta);
   if (usable.length === 0) {
@@ -732,8 +738,13 @@ async function start() {
   for (const n of notices) notify(n, 'warn');
   ui.seed.title = `A whole number 0 … ${UINT32_MAX}`;
 
-  void runtime;
   const loading = selectModel(state.model);
+  // The WebGL set-up and the first frame's shader compile block the main thread for a while
+  // (hundreds of ms with a software GL): start them once the model and runtime downloads are
+  // under way, so that the network and the WASM compile overlap them.
+  await Promise.race([runtime, new Promise((r) => setTimeout(r, 150))]);
+  initRenderer();
+  log('renderer', 'ready');
   setTimeout(startRenderLoop, 0);
   if (await loading) await generate();
   startRenderLoop();

@@ -24,6 +24,7 @@ class Attention(nn.Module):
     def __init__(self, dim, num_heads, sn):
         super().__init__()
         self.num_heads = num_heads
+        self.scale = (dim // num_heads) ** -0.5
         self.qkv = _linear(dim, 3 * dim, sn)
         self.proj = _linear(dim, dim, sn)
 
@@ -35,8 +36,8 @@ class Attention(nn.Module):
         # faster than the flash kernel, whose cost is per sequence (same maths).
         with torch.autocast(x.device.type, enabled=False):
             q, k, v = qkv.float().unbind(0)
-            if length <= 8:
-                y = (q @ k.transpose(-2, -1) * q.shape[-1] ** -0.5).softmax(-1) @ v
+            if torch.onnx.is_in_onnx_export() or length <= 8:  # export: plain ops, no SDPA subgraph
+                y = (q @ k.transpose(-2, -1) * self.scale).softmax(-1) @ v
             else:
                 y = F.scaled_dot_product_attention(q, k, v)
         return self.proj(y.transpose(1, 2).reshape(n, length, d))

@@ -23,4 +23,6 @@ def gp_sqrt_factors(latent_size, frames, scale=100.0):
 
 def apply_gp(factors: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
     """i.i.d. noise [B, Z, T] -> GP latent [B, T, Z] (time-major, one token per frame)."""
-    return torch.einsum("ctk,bck->btc", factors, noise)
+    # a batched matmul over channels ([Z, B, T] @ [Z, T, T]) rather than an einsum: the same sums,
+    # and in ONNX one MatMul (onnxruntime's Einsum costs ~2 ms per run in WASM)
+    return torch.matmul(noise.transpose(0, 1), factors.transpose(1, 2)).permute(1, 2, 0)

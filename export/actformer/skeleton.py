@@ -86,11 +86,31 @@ def fk(canonical, lengths):
     return pos
 
 
+def _ancestor_mask():
+    """(25, 25) A[j, i] = 1 when joint i is j or one of its ancestors."""
+    a = np.zeros((NUM_JOINTS, NUM_JOINTS), dtype=np.float32)
+    for j in range(NUM_JOINTS):
+        i = j
+        while i >= 0:
+            a[j, i] = 1.0
+            i = PARENTS[i]
+    return a
+
+
+ANCESTOR_MASK = _ancestor_mask()
+_ANCESTOR_MASK_T = None
+
+
 def _fk_torch(canonical, lengths):
+    # Forward kinematics as one matrix product: position j = root + sum of the scaled limb vectors
+    # on its path, i.e. (A * [1, l_1, ..., l_24]) @ canonical. In ONNX this is one MatMul with a
+    # constant instead of a 24-step chain of small ops.
     import torch
-    lengths = torch.as_tensor(lengths, dtype=canonical.dtype, device=canonical.device)
-    pos = [None] * NUM_JOINTS
-    pos[0] = canonical[..., 0, :]
-    for j in FK_ORDER[1:]:
-        pos[j] = pos[PARENTS[j]] + lengths[j] * canonical[..., j, :]
-    return torch.stack(pos, dim=-2)
+    global _ANCESTOR_MASK_T
+    if _ANCESTOR_MASK_T is None:
+        _ANCESTOR_MASK_T = torch.from_numpy(ANCESTOR_MASK)
+    if not isinstance(lengths, torch.Tensor):
+        lengths = torch.from_numpy(np.asarray(lengths, dtype=np.float32))
+    lengths = lengths.to(canonical.dtype).to(canonical.device)
+    scale = torch.cat([torch.ones_like(lengths[:1]), lengths[1:]])
+    return torch.matmul(_ANCESTOR_MASK_T.to(canonical.dtype).to(canonical.device) * scale, canonical)

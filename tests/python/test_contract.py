@@ -71,6 +71,8 @@ def test_onnx_file_follows_the_contract(exported):
     assert dims[1:] == [120, 60] and isinstance(dims[0], str)   # dynamic batch
     assert [o.name for o in model.graph.output] == ["joints"]
     assert not any("parametrizations" in i.name for i in model.graph.initializer)  # spectral norm folded
+    # the GP as a MatMul and FK as one MatMul: onnxruntime-web's Einsum and long op chains are slow
+    assert not any(n.op_type == "Einsum" for n in model.graph.node)
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     for b in (1, 3):
         out = sess.run(None, {"class_id": np.arange(b) % 3, "noise": seeded_noise(5, b, 120, 60)})[0]

@@ -163,3 +163,11 @@ def test_final_conv_matmul_is_finite_under_bf16():
         out = d._final_conv(h).float()
     assert torch.isfinite(out).all()
     assert (out - ref).abs().max() < 0.02 * ref.abs().max()
+
+
+def test_fk_matrix_form_equals_the_joint_chain():
+    from actformer.skeleton import fk  # numpy: the joint-by-joint chain; torch: one matrix product
+    rng = np.random.default_rng(3)
+    canon = rng.standard_normal((4, 7, 25, 3)).astype(np.float32)
+    lengths = rng.uniform(0.05, 0.5, 25).astype(np.float32)
+    np.testing.assert_allclose(fk(torch.from_numpy(canon), lengths).numpy(), fk(canon, lengths), atol=1e-5)
