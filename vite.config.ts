@@ -4,20 +4,21 @@ import { defineConfig, type Plugin } from 'vite';
 
 /**
  * `vite preview` gzips every response on the fly, .wasm included: ~1 s of CPU per 30 MB request.
- * On loopback the bytes are free, so serve the ORT .wasm files as they are (static hosts such as
- * GitHub Pages compress and cache them themselves).
+ * On loopback the bytes are free, so serve the ORT .wasm files and the .onnx models as they are
+ * (static hosts such as GitHub Pages compress and cache them themselves).
  */
-function previewWasmAsIs(): Plugin {
+function previewBinariesAsIs(): Plugin {
   return {
-    name: 'actformer:preview-wasm-as-is',
+    name: 'actformer:preview-binaries-as-is',
     configurePreviewServer(server) {
       const dist = resolve(server.config.root, server.config.build.outDir);
       server.middlewares.use((req, res, next) => {
         const path = decodeURIComponent((req.url ?? '').split('?')[0]);
-        if (!path.endsWith('.wasm')) return next();
+        const type = path.endsWith('.wasm') ? 'application/wasm' : path.endsWith('.onnx') ? 'application/octet-stream' : null;
+        if (!type) return next();
         const file = resolve(dist, `.${path}`);
         if (!file.startsWith(dist + sep) || !existsSync(file)) return next();
-        res.setHeader('Content-Type', 'application/wasm');
+        res.setHeader('Content-Type', type);
         res.setHeader('Content-Length', String(statSync(file).size));
         res.setHeader('Cache-Control', 'no-cache');
         createReadStream(file).pipe(res);
@@ -31,7 +32,7 @@ function previewWasmAsIs(): Plugin {
 export default defineConfig({
   base: './',
   publicDir: process.env.ACTFORMER_PUBLIC_DIR || 'public',
-  plugins: [previewWasmAsIs()],
+  plugins: [previewBinariesAsIs()],
   // onnxruntime-web finds its .wasm via import.meta.url; pre-bundling would break that in dev.
   optimizeDeps: { exclude: ['onnxruntime-web'] },
   build: {

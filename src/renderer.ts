@@ -328,6 +328,12 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     fog.far = dist * 4.5;
   }
 
+  /** Compile every shader program off the main thread where the browser can
+   * (KHR_parallel_shader_compile): the first frame then does not block for it. */
+  async prepare(): Promise<void> {
+    await this.renderer.compileAsync(this.scene, this.camera);
+  }
+
   /** Render one frame (call from the animation loop). */
   render(): void {
     this.controls.update();

@@ -745,7 +745,10 @@ async function start() {
   await Promise.race([runtime, new Promise((r) => setTimeout(r, 150))]);
   initRenderer();
   log('renderer', 'ready');
-  setTimeout(startRenderLoop, 0);
+  void renderer?.prepare().catch(() => undefined).finally(() => {
+    log('renderer', 'shaders compiled');
+    startRenderLoop();
+  });
   if (await loading) await generate();
   startRenderLoop();
   hook.isReady = true;
