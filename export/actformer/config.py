@@ -40,6 +40,10 @@ class TrainConfig:
     ema: float = 0.999          # 0 disables the EMA generator
     bf16: bool = False
     class_balanced: bool = False
+    # Differentiable augmentation of everything the discriminator sees (real and fake alike), each
+    # transform applied to a sample with this probability: small yaw turn, left-right mirror,
+    # shift on the ground. 0 = the paper's training. Against D overfitting on small datasets.
+    augment: float = 0.0
     checkpoint_every: int = 200  # cycles
     log_every: int = 10
     seed: int = 0
@@ -98,6 +102,7 @@ def validate(cfg: Config):
         (len(t.betas) == 2 and all(0 <= b < 1 for b in t.betas), "train.betas must be two floats in [0, 1)"),
         (t.d_steps >= 1, "train.d_steps must be >= 1"),
         (0 <= t.ema < 1, "train.ema must be in [0, 1)"),
+        (0 <= t.augment < 1, "train.augment must be a probability in [0, 1) (0 = off)"),
         (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),
     ]
     for ok, msg in checks:

@@ -63,6 +63,28 @@ def plain_generator(model_cfg):
     return Generator(cfg)
 
 
+def augment(x, persons, p, gen):
+    """Differentiable augmentation of discriminator inputs (Zhao et al. 2020, DiffAugment), for
+    canonical channels x [B, P*3, 25, T]: each sample is turned about the vertical axis by up to
+    30 degrees and shifted on the ground by up to 0.5 m (all persons together), each transform with
+    probability p. Both are linear in x, so the generator's gradients pass through; with p < 1 the
+    real distribution stays identifiable (the transforms do not leak into the generator)."""
+    if p <= 0:
+        return x
+    b = x.shape[0]
+    u = torch.rand(b, 6, generator=gen).to(x.device)
+    theta = (u[:, 0] * 2 - 1) * (math.pi / 6) * (u[:, 1] < p)
+    shift = (u[:, 2:4] * 2 - 1) * 0.5 * (u[:, 4:5] < p)
+    v = x.reshape(b, persons, 3, x.shape[2], x.shape[3])
+    cos, sin = theta.cos().view(b, 1, 1, 1), theta.sin().view(b, 1, 1, 1)
+    vx, vy, vz = v[:, :, 0], v[:, :, 1], v[:, :, 2]
+    root = torch.zeros_like(vx)
+    root[:, :, 0] = 1.0                                             # slot 0 is the root position
+    rx = cos * vx + sin * vz + shift[:, 0].view(b, 1, 1, 1) * root
+    rz = -sin * vx + cos * vz + shift[:, 1].view(b, 1, 1, 1) * root
+    return torch.stack([rx, vy, rz], 2).reshape(x.shape)
+
+
 @torch.no_grad()
 def update_ema(ema: Generator, gen: Generator, decay: float):
     eff = effective_state(gen)
@@ -177,8 +199,9 @@ class Trainer:
             y_fake = self._fake_labels(b)
             with torch.no_grad(), self.autocast:  # batch-64 G calls: faster on CPU than one of 256
                 fake = motion_to_channels(self.G_train(y_fake, self._noise(b))).float()
+            x_d = augment(torch.cat([x_real, fake]), self.cfg.model.persons, t.augment, self.gen)
             with self.autocast:  # real and fake in one discriminator pass
-                logits = self.D_train(torch.cat([x_real, fake]), torch.cat([y_real, y_fake])).float()
+                logits = self.D_train(x_d, torch.cat([y_real, y_fake])).float()
             d_real, d_fake = logits[:b], logits[b:]
             loss_d = F.relu(1.0 - d_real).mean() + F.relu(1.0 + d_fake).mean()
             self.opt_d.zero_grad(set_to_none=True)
@@ -189,8 +212,8 @@ class Trainer:
         self.D.requires_grad_(False)
         y = self._fake_labels(b)
         with self.autocast:
-            fake = motion_to_channels(self.G_train(y, self._noise(b)))
-            loss_g = -self.D(fake.float(), y).float().mean()
+            fake = augment(motion_to_channels(self.G_train(y, self._noise(b))).float(), self.cfg.model.persons, t.augment, self.gen)
+            loss_g = -self.D(fake, y).float().mean()
         self.opt_g.zero_grad(set_to_none=True)
         loss_g.backward()
         self.opt_g.step()
@@ -333,6 +356,7 @@ def parse_args(argv=None):
     ap.add_argument("--checkpoint-every", type=int)
     ap.add_argument("--batch-size", type=int)
     ap.add_argument("--seed", type=int)
+    ap.add_argument("--augment", type=float, help="probability of each discriminator-input augmentation (0 = off)")
     ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
@@ -369,10 +393,6 @@ def main(argv=None):
         cfg = from_dict(resume_ckpt["config"], where=f"{args.resume}: config")
     else:
         cfg = load_config(args.config)
-    for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
-                       ("batch_size", args.batch_size), ("seed", args.seed)):
-        if value is not None:
-            setattr(cfg.train, key, value)
     out_dir = out_dir or RUNS_DIR / cfg.name
     if args.resume == "auto":
         last = out_dir / "last.pt"
@@ -381,6 +401,11 @@ def main(argv=None):
             cfg = from_dict(resume_ckpt["config"], where=f"{last}: config")
         elif rank == 0:
             print(f"[train] --resume: no {last} yet, starting fresh", file=sys.stderr)
+    # command-line settings win over the config, also over a resumed checkpoint's
+    for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
+                       ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment)):
+        if value is not None:
+            setattr(cfg.train, key, value)
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
 

@@ -42,9 +42,10 @@ def test_one_cycle_changes_both_nets(tiny_dataset, tmp_path):
     assert changed(e0, flat(tr.G_ema.state_dict()))
 
 
-def test_resume_is_bit_exact(tiny_dataset, tmp_path):
+@pytest.mark.parametrize("augment", [0.0, 0.5])
+def test_resume_is_bit_exact(tiny_dataset, tmp_path, augment):
     data = tiny_dataset(persons=2)
-    cfg = small_config(tmp_path, data)
+    cfg = small_config(tmp_path, data, augment=augment)
     assert T.main(["--config", str(cfg), "--steps", "4", "--out", str(tmp_path / "a"), "--no-progress"]) == 0
     assert T.main(["--config", str(cfg), "--steps", "2", "--out", str(tmp_path / "b"), "--no-progress"]) == 0
     assert T.main(["--config", str(cfg), "--resume", "--steps", "4", "--out", str(tmp_path / "b"), "--no-progress"]) == 0
@@ -114,3 +115,23 @@ def test_ddp_two_cpu_processes_stay_in_sync(tiny_dataset, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 ranks in sync: max |weight-sum diff| = 0" in proc.stderr
     assert T.load_checkpoint(tmp_path / "ddp" / "last.pt")["step"] == 2
+
+
+def test_augment_turns_and_shifts_whole_scenes_differentiably():
+    from actformer.generator import channels_to_motion
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(64, 6, 25, 60)
+    x = x / torch.linalg.vector_norm(x.view(64, 2, 3, 25, 60), dim=2, keepdim=True).view(64, 2, 1, 25, 60).expand(64, 2, 3, 25, 60).reshape(x.shape)
+    assert torch.equal(T.augment(x, 2, 0.0, gen), x)                # off: the paper's training
+    x.requires_grad_(True)
+    y = T.augment(x, 2, 0.6, gen)
+    m0, m1 = channels_to_motion(x.detach(), 2), channels_to_motion(y.detach(), 2)  # [B, P, T, 25, 3]
+    # limb vectors keep unit length, heights never change, partners keep their distance
+    assert torch.allclose(m1[..., 1:, :].norm(dim=-1), torch.ones(()), atol=1e-5)
+    assert torch.equal(m1[..., 1], m0[..., 1])
+    gap = lambda m: (m[:, 0, :, 0] - m[:, 1, :, 0]).norm(dim=-1)
+    assert torch.allclose(gap(m1), gap(m0), atol=1e-5)
+    changed = (m1 - m0).abs().amax(dim=(1, 2, 3, 4)) > 1e-6
+    assert 0.3 < changed.float().mean() < 1.0                        # some samples left as they are
+    y.sum().backward()
+    assert x.grad is not None and torch.isfinite(x.grad).all()
