@@ -335,9 +335,9 @@ def plot_results(results, path):
 # loaders are looked up at call time so tests can swap them
 
 
-def _load_sampler(path):
+def _load_sampler(path, use_ema=True):
     from actformer.sampling import load_sampler
-    return load_sampler(path)
+    return load_sampler(path, use_ema=use_ema)
 
 
 def _load_dataset(path):
@@ -363,6 +363,7 @@ def main(argv=None):
     p.add_argument("--stat-windows", type=int, default=EvalConfig.stat_windows,
                    help="real windows per split for the FID statistics")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-ema", action="store_true", help="a .pt checkpoint's trained generator instead of its EMA")
     p.add_argument("--device", default="cpu", help="recognizer device")
     a = p.parse_args(argv)
 
@@ -370,7 +371,7 @@ def main(argv=None):
     rec_dataset = _load_dataset(a.transfer) if a.transfer else dataset
     # the stale check is against the data the recognizer was trained on: in transfer mode, its own
     recognizer = load_recognizer(a.recognizer, expected_sha256=rec_dataset.sha256, device=a.device)
-    sampler = _load_sampler(a.model)
+    sampler = _load_sampler(a.model, use_ema=not a.no_ema)
     cfg = EvalConfig(samples_per_class=a.samples_per_class, repeats=a.repeats,
                      batch_size=a.batch_size, stat_windows=a.stat_windows, seed=a.seed)
     results = evaluate(sampler, dataset, recognizer, cfg, transfer=bool(a.transfer),

@@ -265,7 +265,7 @@ def test_evaluate_cli_two_persons(data2, tmp_path, monkeypatch, capsys):
     rz.main(["train", "--data", "x.npz", "--out", str(rec_path), "--epochs", "2", "--width", "8",
              "--batch-size", "16"])
     assert "test accuracy" in capsys.readouterr().out
-    monkeypatch.setattr(ev, "_load_sampler", lambda p: FakeSampler(2, data2.limb_lengths))
+    monkeypatch.setattr(ev, "_load_sampler", lambda p, use_ema=True: FakeSampler(2, data2.limb_lengths))
     out, plot = tmp_path / "res.json", tmp_path / "res.png"
     ev.main(["--model", "fake.onnx", "--data", str(data2.path), "--recognizer", str(rec_path),
              "--out", str(out), "--plot", str(plot), "--samples-per-class", "6", "--repeats", "2",
@@ -379,7 +379,7 @@ def test_transfer_fid_separates_replay_from_frozen_pose(rec1, data2p1c):
 
 def test_transfer_cli_checks_the_recognizers_own_dataset(rec1, data1, data2p1c, tmp_path, monkeypatch, capsys):
     _, rec_path = rec1
-    monkeypatch.setattr(ev, "_load_sampler", lambda p: ReplaySampler(data2p1c))
+    monkeypatch.setattr(ev, "_load_sampler", lambda p, use_ema=True: ReplaySampler(data2p1c))
     args = ["--model", "fake.onnx", "--data", str(data2p1c.path), "--recognizer", str(rec_path),
             "--samples-per-class", "20", "--repeats", "2", "--batch-size", "20", "--stat-windows", "40"]
     # without --transfer the recognizer is checked against the evaluated dataset: stale
