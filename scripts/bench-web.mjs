@@ -9,7 +9,7 @@
  *     WebGPU vs WASM per-run times (B = 1, B = 8), and page-load-to-first-motion.
  *
  * Options: --model ID (default: first in the manifest), --runs N (default 10), --no-browser,
- *          --no-node, --loads N (page loads for first-motion timing, default 3).
+ *          --no-node, --loads N (page loads for first-motion timing, default 5).
  * onnxruntime-node is a devDependency; install with ONNXRUNTIME_NODE_INSTALL=skip (its CPU
  * binaries ship in the package; the variable only skips the optional GPU download).
  */
@@ -31,7 +31,7 @@ const PUBLIC = resolve(ROOT, process.env.ACTFORMER_PUBLIC_DIR || 'public');
 const manifest = JSON.parse(readFileSync(join(PUBLIC, 'models/manifest.json'), 'utf8'));
 const MODEL = opt('model', manifest.models[0]);
 const RUNS = Number(opt('runs', 10));
-const LOADS = Number(opt('loads', 3));
+const LOADS = Number(opt('loads', 5));
 const meta = JSON.parse(readFileSync(join(PUBLIC, `models/${MODEL}.json`), 'utf8'));
 const bytes = readFileSync(join(PUBLIC, 'models', meta.onnx.file));
 if (createHash('sha256').update(bytes).digest('hex') !== meta.onnx.sha256) throw new Error(`${meta.onnx.file}: sha256 mismatch`);

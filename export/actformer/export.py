@@ -2,7 +2,7 @@
 
     python -m actformer.export --checkpoint CKPT --out public/models/ID [--title T] [--evaluation results.json]
 
-Writes ID.onnx (one file, opset 17, spectral norm folded, FK inside), ID.fp16.onnx when its joints
+Writes ID.onnx (one file, opset 18, spectral norm folded, FK inside), ID.fp16.onnx when its joints
 stay within 1 mm of fp32, ID.json (metadata), tests/fixtures/ID-golden.json and the shared
 tests/fixtures/noise-golden.json, and adds ID to public/models/manifest.json. onnxruntime is checked
 against PyTorch before anything is written; every file is written to a temporary name then renamed.
@@ -23,7 +23,8 @@ from .sampling import JointsModel, meta_from_checkpoint
 from .skeleton import JOINT_NAMES, PARENTS
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-OPSET = 17
+OPSET = 18          # torch.export's exporter; the TorchScript fallback writes 17
+FALLBACK_OPSET = 17
 PARITY_TOL_M = 1e-4
 FP16_TOL_M = 1e-3
 NOISE_SPEC = ("i.i.d. standard normal [B, Z, T]; sample b uses seed (s + b) mod 2^32; mulberry32 uint32 stream; "
@@ -58,14 +59,40 @@ def inference_generator(ckpt, use_ema=True, where="checkpoint"):
 
 
 def onnx_bytes(model: torch.nn.Module, persons, latent, frames):
+    """One-file ONNX with a dynamic batch. torch.export's exporter (dynamo) gives a graph without
+    shape arithmetic (107-183 nodes instead of 426 from the TorchScript exporter), which
+    onnxruntime-web opens ~100 ms faster for the fp16 variant; the TorchScript exporter remains
+    the fallback if it fails."""
+    import copy
     import io
-    buf = io.BytesIO()
+    import warnings
     cls = torch.zeros(2, dtype=torch.int64)
     noise = torch.zeros(2, latent, frames)
+    import logging
+    try:
+        batch = torch.export.Dim("B", min=1, max=4096)
+        logging.getLogger("torch.onnx").setLevel(logging.ERROR)  # "torchvision is not installed" and the like
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            # on a copy: torch.export leaves the traced module's tensors as fake-tensor subclasses
+            program = torch.onnx.export(copy.deepcopy(model), (cls, noise), input_names=["class_id", "noise"], output_names=["joints"],
+                                        dynamic_shapes={"class_id": {0: batch}, "noise": {0: batch}},
+                                        opset_version=OPSET, dynamo=True, external_data=False, optimize=True,
+                                        verbose=False)
+        return program.model_proto.SerializeToString()
+    except Exception as e:  # noqa: BLE001 — any exporter failure: say so, use the other exporter
+        print(f"[export] torch.export-based ONNX export failed ({type(e).__name__}: {e}); using the TorchScript exporter",
+              file=sys.stderr)
+    buf = io.BytesIO()
     torch.onnx.export(model, (cls, noise), buf, input_names=["class_id", "noise"], output_names=["joints"],
                       dynamic_axes={"class_id": {0: "B"}, "noise": {0: "B"}, "joints": {0: "B"}},
-                      opset_version=OPSET, dynamo=False, do_constant_folding=True)
+                      opset_version=FALLBACK_OPSET, dynamo=False, do_constant_folding=True)
     return buf.getvalue()
+
+
+def _opset(data: bytes) -> int:
+    import onnx
+    return max(o.version for o in onnx.load_from_string(data).opset_import if o.domain in ("", "ai.onnx"))
 
 
 def to_fp16(data: bytes, min_elements=1024):
@@ -175,7 +202,7 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
                      "hardware": ckpt.get("hardware", ""), "ema": bool(use_ema and ckpt.get("G_ema") is not None),
                      "config": cfg.name},
         "evaluation": evaluation or {},
-        "onnx": {"file": f"{model_id}.onnx", "bytes": len(data), "sha256": sha256_bytes(data), "opset": OPSET},
+        "onnx": {"file": f"{model_id}.onnx", "bytes": len(data), "sha256": sha256_bytes(data), "opset": _opset(data)},
     }
     if half is not None:
         meta["onnx_fp16"] = {"file": f"{model_id}.fp16.onnx", "bytes": len(half), "sha256": sha256_bytes(half),

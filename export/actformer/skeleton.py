@@ -105,19 +105,17 @@ def _ancestor_mask():
 
 
 ANCESTOR_MASK = _ancestor_mask()
-_ANCESTOR_MASK_T = None
 
 
 def _fk_torch(canonical, lengths):
     # Forward kinematics as one matrix product: position j = root + sum of the scaled limb vectors
     # on its path, i.e. (A * [1, l_1, ..., l_24]) @ canonical. In ONNX this is one MatMul with a
-    # constant instead of a 24-step chain of small ops.
+    # constant instead of a 24-step chain of small ops. (No module-level tensor cache: under
+    # torch.export it would capture a fake tensor.)
     import torch
-    global _ANCESTOR_MASK_T
-    if _ANCESTOR_MASK_T is None:
-        _ANCESTOR_MASK_T = torch.from_numpy(ANCESTOR_MASK)
     if not isinstance(lengths, torch.Tensor):
         lengths = torch.from_numpy(np.asarray(lengths, dtype=np.float32))
     lengths = lengths.to(canonical.dtype).to(canonical.device)
     scale = torch.cat([torch.ones_like(lengths[:1]), lengths[1:]])
-    return torch.matmul(_ANCESTOR_MASK_T.to(canonical.dtype).to(canonical.device) * scale, canonical)
+    mask = torch.from_numpy(ANCESTOR_MASK).to(canonical.dtype).to(canonical.device)
+    return torch.matmul(mask * scale, canonical)

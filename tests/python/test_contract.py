@@ -91,7 +91,7 @@ def test_metadata_and_golden(exported):
                 "dataset", "training", "evaluation", "onnx"):
         assert key in meta, key
     data = (tmp / "models" / "tiny.onnx").read_bytes()
-    assert meta["onnx"] == {"file": "tiny.onnx", "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(), "opset": 17}
+    assert meta["onnx"] == {"file": "tiny.onnx", "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(), "opset": 18}
     assert [j["name"] for j in meta["joints"]] == JOINT_NAMES and [j["parent"] for j in meta["joints"]] == PARENTS
     assert [c["index"] for c in meta["classes"]] == [0, 1, 2]
     assert meta["training"]["steps"] == 2 and meta["evaluation"]["generated"]["fid_train"]["mean"] == 1.0
@@ -153,3 +153,28 @@ def test_shipped_models_match_their_metadata(meta_path):
     case = golden["cases"][0]
     out = sess.run(None, {"class_id": np.array([case["class_id"]]), "noise": seeded_noise(case["seed"], 1, meta["latent_size"], meta["frames"])})[0][0]
     assert np.abs(out - np.array(case["joints"])).max() <= 1e-4
+
+
+def test_export_falls_back_to_the_torchscript_exporter(monkeypatch, capsys):
+    from actformer.config import ModelConfig
+    from actformer.generator import Generator
+    from actformer.layers import fold_spectral_norm
+    from actformer.sampling import JointsModel
+    cfg = ModelConfig(persons=1, num_classes=2, embed_dim=32, num_heads=4, depth=1)
+    model = JointsModel(fold_spectral_norm(Generator(cfg)), np.full(25, 0.2)).eval()
+    real_export = torch.onnx.export
+
+    def no_dynamo(*args, **kwargs):
+        if kwargs.get("dynamo"):
+            raise RuntimeError("simulated exporter failure")
+        return real_export(*args, **kwargs)
+
+    monkeypatch.setattr(torch.onnx, "export", no_dynamo)
+    data = E.onnx_bytes(model, 1, cfg.latent_size, cfg.frames)
+    assert "simulated exporter failure" in capsys.readouterr().err   # said, not silent
+    assert E._opset(data) == E.FALLBACK_OPSET
+    noise = seeded_noise(1, 2, cfg.latent_size, cfg.frames)
+    got = E.ort_run(data, np.array([0, 1]), noise)
+    with torch.no_grad():
+        ref = model(torch.tensor([0, 1]), torch.from_numpy(noise)).numpy()
+    assert np.abs(got - ref).max() < 1e-4
