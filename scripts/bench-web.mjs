@@ -61,18 +61,20 @@ function feeds(Tensor, batch, seed = 1) {
   };
 }
 
-async function timeSession(session, Tensor, batch) {
-  const f = feeds(Tensor, batch);
-  await warmUp(() => session.run(f));
+/** Median ms of session.run(feed) after the warm-up: RUNS runs (at least 3, within 20 s). */
+async function timeRuns(session, feed) {
+  await warmUp(() => session.run(feed));
   const ms = [];
   const budget = performance.now() + 20_000;
   for (let i = 0; i < RUNS && (i < 3 || performance.now() < budget); i++) {
     const t = performance.now();
-    await session.run(f);
+    await session.run(feed);
     ms.push(performance.now() - t);
   }
   return median(ms);
 }
+
+const timeSession = (session, Tensor, batch) => timeRuns(session, feeds(Tensor, batch));
 
 /** V8 first runs WASM from its baseline compiler and swaps in optimised code in the background:
  * time only after >= 2 s of runs (2 warm-up runs measured 33 ms instead of 17 ms at B = 1). */
@@ -93,10 +95,7 @@ async function gemmProbe(ortWeb, ortNode) {
     for (const [name, rt, opts] of [['wasm', ortWeb, { executionProviders: ['wasm'] }], ['node', ortNode, { intraOpNumThreads: 1, interOpNumThreads: 1 }]]) {
       const s = await rt.InferenceSession.create(bytes, opts);
       const feed = { x: new rt.Tensor('float32', rand(M * 200), [M, 200]), w1: new rt.Tensor('float32', rand(120000), [200, 600]), w2: new rt.Tensor('float32', rand(120000), [600, 200]) };
-      await warmUp(() => s.run(feed));
-      const ms = [];
-      for (let i = 0; i < 15; i++) { const t = performance.now(); await s.run(feed); ms.push(performance.now() - t); }
-      out[name] = flops / (median(ms) / 1000) / 1e9;
+      out[name] = flops / ((await timeRuns(s, feed)) / 1000) / 1e9;
       await s.release?.();
     }
     rows.push(out);

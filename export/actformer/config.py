@@ -41,8 +41,8 @@ class TrainConfig:
     bf16: bool = False
     class_balanced: bool = False
     # Differentiable augmentation of everything the discriminator sees (real and fake alike), each
-    # transform applied to a sample with this probability: small yaw turn, left-right mirror,
-    # shift on the ground. 0 = the paper's training. Against D overfitting on small datasets.
+    # transform applied to a sample with this probability: a yaw turn of up to 30 degrees and a
+    # ground shift of up to 0.5 m. 0 = the paper's training. Against D overfitting on small data.
     augment: float = 0.0
     checkpoint_every: int = 200  # cycles
     log_every: int = 10

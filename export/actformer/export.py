@@ -65,13 +65,15 @@ def onnx_bytes(model: torch.nn.Module, persons, latent, frames):
     the fallback if it fails."""
     import copy
     import io
+    import logging
     import warnings
     cls = torch.zeros(2, dtype=torch.int64)
     noise = torch.zeros(2, latent, frames)
-    import logging
+    onnx_log = logging.getLogger("torch.onnx")
+    level = onnx_log.level
     try:
         batch = torch.export.Dim("B", min=1, max=4096)
-        logging.getLogger("torch.onnx").setLevel(logging.ERROR)  # "torchvision is not installed" and the like
+        onnx_log.setLevel(logging.ERROR)  # "torchvision is not installed" and the like
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             # on a copy: torch.export leaves the traced module's tensors as fake-tensor subclasses
@@ -83,6 +85,8 @@ def onnx_bytes(model: torch.nn.Module, persons, latent, frames):
     except Exception as e:  # noqa: BLE001 — any exporter failure: say so, use the other exporter
         print(f"[export] torch.export-based ONNX export failed ({type(e).__name__}: {e}); using the TorchScript exporter",
               file=sys.stderr)
+    finally:
+        onnx_log.setLevel(level)
     buf = io.BytesIO()
     torch.onnx.export(model, (cls, noise), buf, input_names=["class_id", "noise"], output_names=["joints"],
                       dynamic_axes={"class_id": {0: "B"}, "noise": {0: "B"}, "joints": {0: "B"}},

@@ -27,13 +27,6 @@ PARENTS = [-1] * NUM_JOINTS
 for _p, _c in LIMBS:
     PARENTS[_c] = _p
 
-# Left-right mirror: joint j of the mirrored body is joint MIRROR[j] of the original (x negated).
-_LEFT = [4, 5, 6, 7, 12, 13, 14, 15, 21, 22]
-_RIGHT = [8, 9, 10, 11, 16, 17, 18, 19, 23, 24]
-MIRROR = list(range(NUM_JOINTS))
-for _l, _r in zip(_LEFT, _RIGHT):
-    MIRROR[_l], MIRROR[_r] = _r, _l
-
 # Undirected edges of the NTU-25 graph (the discriminator and the recognizer use them).
 EDGES = sorted((min(p, c), max(p, c)) for p, c in LIMBS)
 
