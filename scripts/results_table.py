@@ -9,7 +9,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = [("fid_train", "FID vs real train ↓"), ("fid_test", "FID vs real test ↓"), ("fid_agg_train", "aggregate FID vs train ↓"),
-        ("accuracy", "accuracy ↑"), ("diversity", "diversity →real"), ("multimodality", "multimodality →real")]
+        ("accuracy", "accuracy ↑"), ("diversity", "diversity →real"), ("multimodality", "multimodality →real"),
+        ("joint_speed", "joint speed, m/s →real"), ("root_speed", "root speed, m/s →real"),
+        ("root_jitter", "root jitter, m/s² →real"), ("partner_distance", "partner distance, m →real")]
 
 
 def cell(entry):

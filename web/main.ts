@@ -699,12 +699,17 @@ async function start() {
   const params = readParams(location.search);
   const backendParam = resolveBackend(params.backend);
   // Start fetching the runtime (the build that will be used) while the catalogue loads.
-  const runtime = (async () => {
+  let runtimeStarted!: () => void;
+  const runtimeFetching = new Promise<void>((r) => (runtimeStarted = r));
+  void (async () => {
+    const t0 = performance.now();
     const gpu = backendParam.value !== 'wasm' && await probeWebGPU();
-    log('webgpu-probe', gpu ? 'adapter found' : 'no adapter');
-    await warmUp(gpu ? 'webgpu' : 'wasm');
+    log('webgpu-probe', `${gpu ? 'adapter found' : 'no adapter'} (${Math.round(performance.now() - t0)} ms)`);
+    const warm = warmUp(gpu ? 'webgpu' : 'wasm');
+    void warm.started.then(runtimeStarted);
+    await warm.done;
     log('runtime', `onnxruntime ${gpu ? 'WebGPU' : 'WASM'} build initialised`);
-  })().catch((e) => log('warmup', `runtime warm-up failed: ${errorText(e)}`));
+  })().catch((e) => log('warmup', `runtime warm-up failed: ${errorText(e)}`)).finally(() => runtimeStarted());
   await loadCatalogue();
   log('catalogue', `${manifestIds.length} models`);
   const usable = manifestIds.filter((id) => models.get(id)?.meta);
@@ -741,8 +746,9 @@ async function start() {
   const loading = selectModel(state.model);
   // The WebGL set-up and the first frame's shader compile block the main thread for a while
   // (hundreds of ms with a software GL): start them once the model and runtime downloads are
-  // under way, so that the network and the WASM compile overlap them.
-  await Promise.race([runtime, new Promise((r) => setTimeout(r, 150))]);
+  // under way, so that the network and the WASM compile overlap them. Starting them earlier
+  // held the WebGPU probe's answer, and with it the runtime download, behind them (~300 ms).
+  await Promise.race([runtimeFetching, new Promise((r) => setTimeout(r, 1000))]);
   initRenderer();
   log('renderer', 'ready');
   void renderer?.prepare().catch(() => undefined).finally(() => {

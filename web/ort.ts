@@ -40,12 +40,27 @@ export function getOrt(backend: Backend): Promise<OrtModule> {
   return load(backend === 'webgpu' ? 'webgpu' : 'wasm');
 }
 
-/** Load the runtime for a backend and initialise it (fetch + compile the .wasm) with a tiny model. */
-export async function warmUp(backend: Backend): Promise<void> {
-  const ort = await getOrt(backend);
-  const bytes = Uint8Array.from(atob(WARMUP_MODEL), (c) => c.charCodeAt(0));
-  const s = await ort.InferenceSession.create(bytes, { executionProviders: [backend] });
-  await s.release();
+/**
+ * Load the runtime for a backend and initialise it (fetch + compile the .wasm) with a tiny model.
+ * `started` resolves once the .wasm request is out (its streaming compile runs off the main
+ * thread from then on), `done` once the runtime is ready.
+ */
+export function warmUp(backend: Backend): { started: Promise<void>; done: Promise<void> } {
+  let markStarted: () => void = () => undefined;
+  const started = new Promise<void>((r) => (markStarted = r));
+  const done = (async () => {
+    try {
+      const ort = await getOrt(backend);
+      const bytes = Uint8Array.from(atob(WARMUP_MODEL), (c) => c.charCodeAt(0));
+      const creating = ort.InferenceSession.create(bytes, { executionProviders: [backend] });
+      setTimeout(markStarted, 0); // create() has issued the .wasm fetch synchronously or in a microtask
+      const s = await creating;
+      await s.release();
+    } finally {
+      markStarted();
+    }
+  })();
+  return { started, done };
 }
 
 let adapterProbe: Promise<boolean> | null = null;

@@ -8,6 +8,9 @@ test split. Both sets are scored the same way:
   accuracy               mean per-class recall of the recognizer (label = conditioning class)
   diversity              mean feature distance of 200 random pairs
   multimodality          mean feature distance of 20 same-class pairs per class
+  joint_speed, root_speed, root_jitter, partner_distance
+                         motion statistics read off the joints in metres and seconds (no
+                         recognizer; metrics.motion_statistics): what the features cannot see
 and each is reported as mean +- 95% interval over the rounds (accuracy is null - not applicable - for a
 one-class dataset, where it is trivially 1, and with transfer features). The real row is the reference: a
 perfect generator matches it (its FID against the test statistics is the crop-to-crop noise floor).
@@ -64,6 +67,10 @@ METRICS = {
     "accuracy": "accuracy",
     "diversity": "diversity",
     "multimodality": "multimodality",
+    "joint_speed": "joint speed (m/s)",
+    "root_speed": "root speed (m/s)",
+    "root_jitter": "root jitter (m/s²)",
+    "partner_distance": "partner dist. (m)",
 }
 
 
@@ -195,10 +202,12 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
         rr = np.random.default_rng([cfg.seed, r + 1])  # each round reproducible on its own
         gen = generate(sampler, class_ids, rr, cfg.batch_size, bar)
         m, rec = score(extractor.embed(gen, cfg.batch_size), class_ids, refs, C, cfg, rr)
+        m.update(metrics.motion_statistics(gen, dataset.fps))
         rows["generated"].append(m)
         recalls["generated"].append(rec)
         real, real_labels = real_windows_per_class(feeders[real_split], S, rr)
         m, rec = score(extractor.embed(real, cfg.batch_size), real_labels, refs, C, cfg, rr)
+        m.update(metrics.motion_statistics(real, dataset.fps))
         rows["real"].append(m)
         recalls["real"].append(rec)
         acc = [x["accuracy"] for x in rows["generated"] if x["accuracy"] is not None]
@@ -335,9 +344,9 @@ def plot_results(results, path):
 # loaders are looked up at call time so tests can swap them
 
 
-def _load_sampler(path, use_ema=True):
+def _load_sampler(path, use_ema=True, **smoothing):
     from actformer.sampling import load_sampler
-    return load_sampler(path, use_ema=use_ema)
+    return load_sampler(path, use_ema=use_ema, **smoothing)
 
 
 def _load_dataset(path):
@@ -364,20 +373,30 @@ def main(argv=None):
                    help="real windows per split for the FID statistics")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-ema", action="store_true", help="a .pt checkpoint's trained generator instead of its EMA")
+    p.add_argument("--smooth-root", type=float, default=0.0, metavar="SIGMA",
+                   help="a .pt checkpoint: low-pass the root trajectory (Gaussian sigma, frames), as "
+                        "export --smooth-root would bake into the ONNX graph")
+    p.add_argument("--smooth-limbs", type=float, default=0.0, metavar="SIGMA",
+                   help="a .pt checkpoint: the same for the limb directions")
     p.add_argument("--device", default="cpu", help="recognizer device")
     a = p.parse_args(argv)
+    smoothing = {k: v for k, v in (("smooth_root", a.smooth_root), ("smooth_limbs", a.smooth_limbs)) if v}
+    if smoothing and Path(a.model).suffix == ".onnx":
+        p.error("--smooth-root/--smooth-limbs apply to .pt checkpoints; an exported .onnx has its filter in its graph")
 
     dataset = _load_dataset(a.data)
     rec_dataset = _load_dataset(a.transfer) if a.transfer else dataset
     # the stale check is against the data the recognizer was trained on: in transfer mode, its own
     recognizer = load_recognizer(a.recognizer, expected_sha256=rec_dataset.sha256, device=a.device)
-    sampler = _load_sampler(a.model, use_ema=not a.no_ema)
+    sampler = _load_sampler(a.model, use_ema=not a.no_ema, **smoothing)
     cfg = EvalConfig(samples_per_class=a.samples_per_class, repeats=a.repeats,
                      batch_size=a.batch_size, stat_windows=a.stat_windows, seed=a.seed)
     results = evaluate(sampler, dataset, recognizer, cfg, transfer=bool(a.transfer),
                        recognizer_dataset=rec_dataset.name if a.transfer else None)
     results["recognizer"]["path"] = str(a.recognizer)
     results["model"] = str(a.model)
+    if smoothing:
+        results["postprocess"] = smoothing
     print(format_table(results))
     if a.out:
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)

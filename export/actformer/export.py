@@ -148,8 +148,39 @@ def noise_golden():
     }
 
 
+def fit_root_smoothing(gen, limb_lengths, dataset, samples=500, seed=0, max_sigma=8.0, iterations=10):
+    """The root low-pass sigma (frames) at which the generator's root jitter (metrics.motion_statistics)
+    matches the training data's: the filter removes the shaking the data does not have, no more.
+    Returns (sigma, {"data": .., "unfiltered": .., "filtered": ..} root jitter in m/s^2)."""
+    from .data.feeder import Feeder
+    from .metrics import motion_statistics
+    from .recognizer import sample_windows
+
+    feeder = Feeder(dataset, split="train", frames=gen.cfg.frames)
+    real, _ = sample_windows(feeder, 1000, np.random.default_rng(seed))
+    target = motion_statistics(real, dataset.fps)["root_jitter"]
+    rng = np.random.default_rng(seed)
+    cls = torch.from_numpy(rng.integers(0, gen.cfg.num_classes, samples))
+    noise = torch.from_numpy(rng.standard_normal((samples, gen.cfg.latent_size, gen.cfg.frames), dtype=np.float32))
+
+    def jitter(sigma):
+        with torch.no_grad():
+            out = JointsModel(gen, limb_lengths, smooth_root=sigma).eval()(cls, noise).numpy()
+        return motion_statistics(out, dataset.fps)["root_jitter"]
+
+    raw = jitter(0.0)
+    if raw <= target:  # no smoother than the data already
+        return 0.0, {"data": target, "unfiltered": raw, "filtered": raw}
+    lo, hi = 0.0, max_sigma  # jitter falls as sigma grows: bisect
+    for _ in range(iterations):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if jitter(mid) > target else (lo, mid)
+    sigma = round((lo + hi) / 2, 2)
+    return sigma, {"data": target, "unfiltered": raw, "filtered": jitter(sigma)}
+
+
 def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=None, manifest=None, fp16=True,
-           use_ema=True, quiet=False):
+           use_ema=True, quiet=False, smooth_root=0.0, smooth_limbs=0.0):
     from .train import load_checkpoint
     from .config import from_dict
     log = (lambda *a: None) if quiet else (lambda *a: print("[export]", *a, file=sys.stderr))
@@ -162,7 +193,18 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
     manifest = Path(manifest or out_prefix.parent / "manifest.json")
     base_meta = meta_from_checkpoint(ckpt, cfg)
     gen = inference_generator(ckpt, use_ema=use_ema, where=str(checkpoint))
-    model = JointsModel(gen, base_meta["limb_lengths"]).eval()
+    fitted = None
+    if smooth_root == "auto":
+        from .data.dataset import load_dataset
+        from .train import resolve_data_path
+        dataset = load_dataset(resolve_data_path(cfg, (ckpt.get("dataset") or {}).get("path")))
+        if dataset.sha256 != (ckpt.get("dataset") or {}).get("sha256"):
+            raise ExportError(f"{dataset.path} is not the dataset {checkpoint} was trained on (sha256 differs); "
+                              "--smooth-root auto fits the filter to the training data")
+        smooth_root, fitted = fit_root_smoothing(gen, base_meta["limb_lengths"], dataset)
+        log(f"root smoothing fitted: sigma {smooth_root} frames (root jitter: training data {fitted['data']:.2f}, "
+            f"generated {fitted['unfiltered']:.2f} -> {fitted['filtered']:.2f} m/s^2)")
+    model = JointsModel(gen, base_meta["limb_lengths"], smooth_root=smooth_root, smooth_limbs=smooth_limbs).eval()
 
     data = onnx_bytes(model, m.persons, m.latent_size, m.frames)
     import onnx
@@ -205,6 +247,10 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
         "training": {"steps": int(ckpt["step"]), "wall_time_s": round(float(ckpt.get("wall_time", 0.0)), 1),
                      "hardware": ckpt.get("hardware", ""), "ema": bool(use_ema and ckpt.get("G_ema") is not None),
                      "config": cfg.name},
+        "postprocess": {"smooth_root_sigma_frames": float(smooth_root), "smooth_limbs_sigma_frames": float(smooth_limbs),
+                        "note": "Gaussian low-pass over time inside the graph, before forward kinematics; 0 = off (the paper's output)",
+                        **({"root_jitter_m_s2": {k: round(v, 3) for k, v in fitted.items()},
+                            "fitted": "sigma chosen so that the root jitter matches the training data's"} if fitted else {})},
         "evaluation": evaluation or {},
         "onnx": {"file": f"{model_id}.onnx", "bytes": len(data), "sha256": sha256_bytes(data), "opset": _opset(data)},
     }
@@ -240,12 +286,23 @@ def main(argv=None):
     ap.add_argument("--fixtures", help="folder for golden fixtures (default tests/fixtures)")
     ap.add_argument("--no-fp16", action="store_true")
     ap.add_argument("--no-ema", action="store_true", help="export the trained generator instead of its EMA")
+    ap.add_argument("--smooth-root", default="0", metavar="SIGMA|auto",
+                    help="bake a low-pass of the root trajectory into the graph (Gaussian sigma in frames; "
+                         "0 = off, the paper's output; auto = the sigma at which the root jitter matches the "
+                         "training data's); measure its effect with evaluate --smooth-root")
+    ap.add_argument("--smooth-limbs", type=float, default=0.0, metavar="SIGMA", help="the same for the limb directions")
     args = ap.parse_args(argv)
+    if args.smooth_root != "auto":
+        try:
+            args.smooth_root = float(args.smooth_root)
+        except ValueError:
+            ap.error(f"--smooth-root: expected a number of frames or 'auto', got {args.smooth_root!r}")
     evaluation = None
     if args.evaluation:
         evaluation = json.loads(Path(args.evaluation).read_text())
     try:
-        export(args.checkpoint, args.out, args.title, evaluation, args.fixtures, fp16=not args.no_fp16, use_ema=not args.no_ema)
+        export(args.checkpoint, args.out, args.title, evaluation, args.fixtures, fp16=not args.no_fp16, use_ema=not args.no_ema,
+               smooth_root=args.smooth_root, smooth_limbs=args.smooth_limbs)
     except (ExportError, FileNotFoundError, ValueError) as e:
         print(f"[export] error: {e}", file=sys.stderr)
         return 2

@@ -93,3 +93,31 @@ def mean_ci(values, z=1.96):
     if len(v) == 0:
         return float("nan"), float("nan")
     return float(v.mean()), float(z * v.std() / np.sqrt(len(v)))
+
+
+# ---------------------------------------------------------------------------------------------
+# Motion statistics: read off the joints themselves (metres, seconds), no recognizer. The
+# features above cannot see how much a figure moves in absolute terms, how steady its root is, or
+# where the persons stand relative to each other; these can, and a generator should match real
+# data on each.
+
+def motion_statistics(joints, fps):
+    """joints (N, P, T, 25, 3) in metres -> mean over samples, persons and frames of
+      joint_speed       speed of the joints relative to their own root (m/s): how much the body moves
+      root_speed        horizontal speed of the root (m/s): travel
+      root_jitter       magnitude of the root's acceleration (m/s^2): shaking from frame to frame
+      partner_distance  horizontal distance between the roots of persons 1 and 2 (m; P > 1 only)"""
+    j = np.asarray(joints, np.float64)
+    if j.ndim != 5 or j.shape[-2:] != (25, 3) or j.shape[2] < 3:
+        raise ValueError(f"joints must be (N, P, T >= 3, 25, 3), got {j.shape}")
+    root = j[:, :, :, :1]
+    local = j - root
+    ground = root[:, :, :, 0][..., [0, 2]]  # (N, P, T, 2): x, z
+    out = {
+        "joint_speed": float(np.linalg.norm(np.diff(local, axis=2), axis=-1).mean() * fps),
+        "root_speed": float(np.linalg.norm(np.diff(ground, axis=2), axis=-1).mean() * fps),
+        "root_jitter": float(np.linalg.norm(np.diff(root[..., 0, :], n=2, axis=2), axis=-1).mean() * fps * fps),
+    }
+    if j.shape[1] > 1:
+        out["partner_distance"] = float(np.linalg.norm(ground[:, 0] - ground[:, 1], axis=-1).mean())
+    return out

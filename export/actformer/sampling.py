@@ -11,19 +11,44 @@ import torch.nn as nn
 from .skeleton import FOOT_JOINTS, NUM_JOINTS, fk
 
 
+def smoothing_matrix(frames, sigma):
+    """[T, T] Gaussian low-pass over time (sigma in frames, cut at 3 sigma), each row summing to 1
+    (near the ends the kernel is cut and renormalised, so a standing figure stays where it is)."""
+    t = np.arange(frames, dtype=np.float64)
+    w = np.exp(-0.5 * ((t[:, None] - t[None, :]) / sigma) ** 2) * (np.abs(t[:, None] - t[None, :]) <= 3 * sigma)
+    return torch.as_tensor(w / w.sum(axis=1, keepdims=True), dtype=torch.float32)
+
+
 class JointsModel(nn.Module):
     """Generator + forward kinematics + ground placement: (class_id, noise) -> joints [B,P,T,25,3].
 
-    This is exactly the graph exported to ONNX."""
+    This is exactly the graph exported to ONNX. Optional post-filter beyond the paper:
+    `smooth_root` / `smooth_limbs` (Gaussian sigma in frames, 0 = off) low-pass the generated root
+    trajectory / limb directions over time before forward kinematics: the generators trained here
+    shake their roots far more than real motion does (see `metrics.motion_statistics`)."""
 
-    def __init__(self, generator, limb_lengths, ground=True):
+    def __init__(self, generator, limb_lengths, ground=True, smooth_root=0.0, smooth_limbs=0.0):
         super().__init__()
         self.generator = generator
         self.register_buffer("limb_lengths", torch.as_tensor(np.asarray(limb_lengths, dtype=np.float32)))
         self.ground = ground
+        frames = generator.cfg.frames
+        self.smooth_root, self.smooth_limbs = float(smooth_root), float(smooth_limbs)
+        for name, sigma in (("root_filter", self.smooth_root), ("limb_filter", self.smooth_limbs)):
+            if sigma < 0:
+                raise ValueError(f"{name.split('_')[0]} smoothing sigma must be >= 0 frames, got {sigma}")
+            self.register_buffer(name, smoothing_matrix(frames, sigma) if sigma > 0 else None)
 
     def forward(self, class_id, noise):
         motion = self.generator(class_id, noise)                    # [B, P, T, 25, 3] canonical
+        if self.root_filter is not None or self.limb_filter is not None:
+            b, p, t, v, _ = motion.shape
+            root, limbs = motion[..., :1, :].reshape(b, p, t, 3), motion[..., 1:, :].reshape(b, p, t, 3 * (v - 1))
+            if self.root_filter is not None:  # [T, T] @ [B, P, T, 3]: one MatMul in ONNX
+                root = torch.matmul(self.root_filter, root)
+            if self.limb_filter is not None:  # directions: renormalised to unit just below
+                limbs = torch.matmul(self.limb_filter, limbs)
+            motion = torch.cat([root.view(b, p, t, 1, 3), limbs.view(b, p, t, v - 1, 3)], dim=-2)
         # The generator's limbs are unit up to its 1e-4 epsilon; renormalise so that every bone
         # has exactly the metadata length (what the viewer and the exporters rely on).
         limbs = motion[..., 1:, :]
@@ -75,7 +100,9 @@ def meta_from_checkpoint(ckpt, cfg):
     }
 
 
-def load_sampler(path, use_ema=True, batch_limit=256):
+def load_sampler(path, use_ema=True, batch_limit=256, smooth_root=0.0, smooth_limbs=0.0):
+    """A Sampler for a checkpoint (.pt) or an exported .onnx. The smoothing options apply to
+    checkpoints; an .onnx file has its post-filter (if any) in its graph."""
     path = Path(path)
     if path.suffix == ".onnx":
         import onnxruntime as ort
@@ -96,7 +123,7 @@ def load_sampler(path, use_ema=True, batch_limit=256):
     from .train import load_generator
     gen, cfg, ckpt = load_generator(path, use_ema=use_ema)
     meta = meta_from_checkpoint(ckpt, cfg)
-    model = JointsModel(gen, meta["limb_lengths"]).eval()
+    model = JointsModel(gen, meta["limb_lengths"], smooth_root=smooth_root, smooth_limbs=smooth_limbs).eval()
 
     def run(class_id, noise):
         with torch.no_grad():

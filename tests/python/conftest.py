@@ -16,10 +16,12 @@ REST_POSE = np.array([
 ], dtype=np.float64)
 
 
-def synthetic_joints(persons, frames, label, rng):
-    """(P, F, 25, 3) world joints: class `label` waves the arms at its own frequency."""
+def synthetic_joints(persons, frames, label, rng, root_sway=0.0):
+    """(P, F, 25, 3) world joints: class `label` waves the arms at its own frequency; with
+    `root_sway` (m) every body also sways sideways at 0.5 Hz."""
     t = np.arange(frames) / 30.0
     out = np.repeat(REST_POSE[None, None], persons, 0).repeat(frames, 1).copy()
+    out[:, :, :, 0] += root_sway * np.sin(2 * np.pi * 0.5 * t)[None, :, None]
     freq = 0.5 + label
     for p in range(persons):
         out[p, :, :, 0] += 0.8 * p - 0.4 * (persons - 1)
@@ -30,13 +32,13 @@ def synthetic_joints(persons, frames, label, rng):
     return out
 
 
-def make_dataset(path, persons=1, num_classes=2, takes_per_class=3, frames=90, seed=0):
+def make_dataset(path, persons=1, num_classes=2, takes_per_class=3, frames=90, seed=0, root_sway=0.0):
     from actformer.data.dataset import Take, _common_meta, canonicalise_take, write_dataset
     rng = np.random.default_rng(seed)
     takes, worlds = [], []
     for c in range(num_classes):
         for k in range(takes_per_class):
-            joints = synthetic_joints(persons, frames, c, rng)
+            joints = synthetic_joints(persons, frames, c, rng, root_sway)
             worlds.append(joints)
             split = "test" if k == takes_per_class - 1 and takes_per_class > 1 else "train"
             takes.append(Take(f"c{c}_t{k}", c, split, canonicalise_take(joints)))

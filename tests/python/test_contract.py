@@ -131,6 +131,60 @@ def test_generate_writes_files_that_read_back(exported, tmp_path):
     assert main(["--model", model, "--action", "class1", "--seed", "1", "--out", str(tmp_path / "x.txt")]) == 2
 
 
+def test_smoothing_filter_rows_and_effect():
+    from actformer.sampling import smoothing_matrix
+    S = smoothing_matrix(60, 2.0).numpy()
+    assert np.allclose(S.sum(1), 1, atol=1e-6) and (S >= 0).all()
+    assert np.allclose(S @ np.full(60, 0.7), 0.7, atol=1e-6)            # a standing figure stays put
+    ramp = np.arange(60) * 0.03                                          # steady walk: kept away from the ends
+    assert np.abs(S @ ramp - ramp)[6:-6].max() < 1e-6
+    shake = 0.01 * (-1.0) ** np.arange(60)
+    assert np.abs(S @ shake)[6:-6].max() < 1e-4                          # frame-to-frame shaking removed
+
+
+def test_export_with_smoothing_keeps_the_contract(exported, tmp_path):
+    from actformer.sampling import load_sampler
+    from actformer.metrics import motion_statistics
+    tmp, _ = exported
+    meta = E.export(tmp / "run" / "last.pt", tmp_path / "models" / "tiny", fixtures_dir=tmp_path / "fixtures",
+                    quiet=True, smooth_root=2.0, fp16=False)
+    assert meta["postprocess"]["smooth_root_sigma_frames"] == 2.0 and meta["postprocess"]["smooth_limbs_sigma_frames"] == 0.0
+    onnx_sampler = load_sampler(tmp_path / "models" / "tiny.onnx")
+    torch_sampler = load_sampler(tmp / "run" / "last.pt", smooth_root=2.0)
+    plain = load_sampler(tmp / "run" / "last.pt")
+    noise = seeded_noise(4, 3, 120, 60)
+    out = onnx_sampler([0, 1, 2], noise)
+    assert np.abs(out - torch_sampler([0, 1, 2], noise)).max() <= 1e-4  # the filter is in the graph
+    lengths = np.linalg.norm(out[..., 1:, :] - out[..., PARENTS[1:], :], axis=-1)
+    assert np.allclose(lengths, np.array(meta["limb_lengths"][1:]), atol=1e-4)
+    raw = plain([0, 1, 2], noise)
+    assert motion_statistics(out, 30)["root_jitter"] < motion_statistics(raw, 30)["root_jitter"]
+    with pytest.raises(ValueError, match="sigma"):
+        load_sampler(tmp / "run" / "last.pt", smooth_root=-1)
+
+
+def test_export_fits_the_root_filter_to_the_training_data(exported, tmp_path):
+    from conftest import make_dataset
+    from actformer.data.dataset import load_dataset
+    from actformer.train import load_checkpoint
+    tmp, _ = exported
+    ckpt = load_checkpoint(tmp / "run" / "last.pt")
+    gen = E.inference_generator(ckpt)
+    limbs = ckpt["dataset"]["limb_lengths"]
+    swaying = load_dataset(make_dataset(tmp_path / "sway.npz", persons=2, num_classes=3, frames=120, root_sway=0.3))
+    sigma, jit = E.fit_root_smoothing(gen, limbs, swaying, samples=64)
+    assert jit["data"] > 0.5 and jit["unfiltered"] > jit["data"]          # an untrained G shakes more
+    assert 0 < sigma < 8 and jit["filtered"] == pytest.approx(jit["data"], rel=0.1)
+    still = load_dataset(tmp / "d.npz")                                     # roots that never move
+    assert E.fit_root_smoothing(gen, limbs, still, samples=64)[0] == 8.0     # as smooth as the cap allows
+    # through the exporter: the fitted sigma and the jitters land in the metadata
+    meta = E.export(tmp / "run" / "last.pt", tmp_path / "models" / "tiny", fixtures_dir=tmp_path / "fixtures",
+                    quiet=True, smooth_root="auto", fp16=False)
+    assert meta["postprocess"]["smooth_root_sigma_frames"] > 0 and "fitted" in meta["postprocess"]
+    with pytest.raises(SystemExit):  # argparse names the option
+        E.main(["--checkpoint", str(tmp / "run" / "last.pt"), "--out", str(tmp_path / "m" / "x"), "--smooth-root", "lots"])
+
+
 def test_checkpoint_and_onnx_samplers_agree(exported):
     from actformer.sampling import load_sampler
     tmp, _ = exported

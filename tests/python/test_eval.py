@@ -86,6 +86,30 @@ def test_accuracy_is_mean_per_class_recall():
     assert np.isnan(metrics.per_class_recall(pred, labels, 3)[2])
 
 
+def test_motion_statistics_on_constructed_motion():
+    fps, T = 30, 61
+    t = np.arange(T) / fps
+    j = np.zeros((2, 2, T, 25, 3))
+    j[:, :, :, 1:, 1] = 1.0                          # a body rigidly over its root
+    j[:, 0, :, :, 0] += (0.5 * t)[:, None]            # person 1 walks along x at 0.5 m/s
+    j[:, 1, :, :, 2] = 0.8                            # person 2 stands 0.8 m away in z ...
+    j[:, 1, :, :, 0] += (0.5 * t)[:, None]            # ... and walks alongside
+    s = metrics.motion_statistics(j, fps)
+    assert s["root_speed"] == pytest.approx(0.5)
+    assert s["joint_speed"] == pytest.approx(0.0, abs=1e-9)   # rigid: no motion relative to the root
+    assert s["root_jitter"] == pytest.approx(0.0, abs=1e-6)   # constant velocity
+    assert s["partner_distance"] == pytest.approx(np.hypot(0.0, 0.8))
+    # a hand swinging at 1 m/s relative to the root; a root shaking +-1 cm every frame
+    j[:, :, :, 11, 2] += t * 1.0
+    j[:, :, :, 0, 1] += 0.01 * (-1.0) ** np.arange(T)
+    s = metrics.motion_statistics(j, fps)
+    assert s["root_jitter"] == pytest.approx(0.04 * fps * fps, rel=1e-6)  # |x'' | = 4 cm per frame^2
+    assert s["joint_speed"] > 1.0 / 25                       # one joint of 25 moves at >= 1 m/s
+    assert "partner_distance" not in metrics.motion_statistics(j[:, :1], fps)
+    with pytest.raises(ValueError, match="joints must be"):
+        metrics.motion_statistics(j[..., :2], fps)
+
+
 # --------------------------------------------------------------------------------------------
 # graph
 
