@@ -34,10 +34,25 @@ def section(model_id):
              + ".", "",
              f"Features: {res.get('features', '')}. Protocol: {p.get('samples_per_class')} samples per class, "
              f"{p.get('repeats')} repeats, 95% interval.", "",
-             "| metric | generated | real test data (reference) |", "|---|---|---|"]
+             ]
+    unfiltered_path = ROOT / "docs" / "results" / f"{model_id}-unfiltered.json"
+    unf = json.loads(unfiltered_path.read_text()) if unfiltered_path.exists() else None
+    post = meta.get("postprocess") or {}
+    sigma = post.get("smooth_root_sigma_frames") or 0
+    if sigma:
+        jit = post.get("root_jitter_m_s2")
+        lines += [f"Post-filter (beyond the paper): the root trajectory is low-passed inside the graph (Gaussian, "
+                  f"σ = {sigma:g} frames" + (f", fitted so that the root jitter matches the training data's: "
+                  f"{jit['unfiltered']:.1f} → {jit['filtered']:.1f} m/s², data {jit['data']:.1f}" if jit else "")
+                  + "). The middle column is the same weights without it, same protocol.", ""]
+    if unf:
+        lines += ["| metric | generated (shipped) | generated, no post-filter | real test data (reference) |", "|---|---|---|---|"]
+    else:
+        lines += ["| metric | generated | real test data (reference) |", "|---|---|---|"]
     for key, name in ROWS:
         if key in res["generated"] or key in res["real"]:
-            lines.append(f"| {name} | {cell(res['generated'].get(key))} | {cell(res['real'].get(key))} |")
+            mid = f" {cell(unf['generated'].get(key))} |" if unf else ""
+            lines.append(f"| {name} | {cell(res['generated'].get(key))} |{mid} {cell(res['real'].get(key))} |")
     if res.get("accuracy_note"):
         lines += ["", f"Accuracy: {res['accuracy_note']}"]
     lines += ["", f"![{model_id} samples per class](docs/images/{model_id}.png)", "",

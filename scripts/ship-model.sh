@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Ship a trained model: compact snapshot, ONNX export, evaluation of the exported ONNX (what the
 # browser runs), re-export with the metrics embedded in its metadata, README picture.
-# Usage: scripts/ship-model.sh ID CONFIG TITLE RECOGNIZER [TRANSFER_DATASET]
+# Usage: [EXPORT_ARGS="--smooth-root auto"] [EVAL_ARGS="--repeats 10"] \
+#        scripts/ship-model.sh ID CONFIG TITLE RECOGNIZER [TRANSFER_DATASET]
 #   e.g. scripts/ship-model.sh bandai-1p bandai_1p "Bandai-Namco: 16 actions" recognizers/bandai-1p.pt
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,6 +19,14 @@ extra=()
 [ -n "$transfer" ] && extra=(--transfer "$transfer")
 $py -m actformer.evaluate --model public/models/$id.onnx --data "$data" --recognizer "$recognizer" "${extra[@]}" \
   --out docs/results/$id.json --plot docs/images/$id-metrics.png ${EVAL_ARGS:-}
+# A post-filter in the graph (EXPORT_ARGS="--smooth-root auto|SIGMA"): also measure the same weights
+# without it, same protocol, so the README can show what the filter does.
+if [[ "${EXPORT_ARGS:-}" == *--smooth-root* ]]; then
+  $py -m actformer.evaluate --model "$ckpt" --data "$data" --recognizer "$recognizer" "${extra[@]}" \
+    --out docs/results/$id-unfiltered.json ${EVAL_ARGS:-}
+else
+  rm -f docs/results/$id-unfiltered.json
+fi
 $py -m actformer.export --checkpoint "$ckpt" --out public/models/$id --title "$title" ${EXPORT_ARGS:-} --evaluation docs/results/$id.json
 $py -m actformer.report --model public/models/$id.onnx --out docs/images/$id.png --gif docs/images/$id.gif
 cp "$run/loss.png" docs/images/$id-loss.png 2>/dev/null || true

@@ -34,6 +34,8 @@ export interface ModelMeta {
   dataset?: { name?: string; licence?: string; license?: string; attribution?: string; url?: string };
   training?: { steps?: number; wall_time_s?: number; hardware?: string };
   evaluation?: Record<string, unknown>;
+  /** Low-pass filters inside the graph (Gaussian sigma in frames; 0 = off, the paper's output). */
+  postprocess?: { smooth_root_sigma_frames?: number; smooth_limbs_sigma_frames?: number };
   onnx: OnnxFileMeta;
   onnx_fp16?: OnnxFileMeta;
   [key: string]: unknown;

@@ -240,7 +240,13 @@ function describeModel(meta: ModelMeta) {
   const secs = (meta.frames / meta.fps).toFixed(1);
   const steps = meta.training?.steps;
   const train = steps ? ` · trained ${steps.toLocaleString()} steps` : steps === 0 ? ' · untrained' : '';
-  ui.modelInfo.textContent = `${persons} · ${meta.frames} frames (${secs} s at ${meta.fps} fps) · ${meta.classes.length} actions${train}`;
+  // the headline number, always beside the real-data reference it must be read against
+  const ev = meta.evaluation as { generated?: Record<string, { mean?: number } | null>; real?: Record<string, { mean?: number } | null> } | undefined;
+  const fid = ev?.generated?.fid_train?.mean, fidReal = ev?.real?.fid_train?.mean;
+  const score = typeof fid === 'number' ? ` · FID ${fid.toFixed(1)}${typeof fidReal === 'number' ? ` (real data ${fidReal.toFixed(1)})` : ''}` : '';
+  const sigma = meta.postprocess?.smooth_root_sigma_frames;
+  const filter = sigma ? ` · root low-pass σ ${sigma} frames` : '';
+  ui.modelInfo.textContent = `${persons} · ${meta.frames} frames (${secs} s at ${meta.fps} fps) · ${meta.classes.length} actions${train}${score}${filter}`;
   const d = meta.dataset ?? {};
   const licence = d.licence ?? d.license;
   ui.credit.textContent = `Motion data: ${d.name ?? 'unknown dataset'}${d.attribution ? ` — ${d.attribution}` : ''}${licence ? ` (licence: ${licence})` : ''}.`;
