@@ -25,7 +25,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .config import Config, ConfigError, from_dict, load_config, to_dict
+from .config import Config, ConfigError, from_dict, load_config, to_dict, validate
 from .discriminator import Discriminator
 from .generator import Generator, motion_to_channels
 
@@ -357,6 +357,7 @@ def parse_args(argv=None):
     ap.add_argument("--batch-size", type=int)
     ap.add_argument("--seed", type=int)
     ap.add_argument("--augment", type=float, help="probability of each discriminator-input augmentation (0 = off)")
+    ap.add_argument("--d-steps", type=int, help="discriminator steps per generator step (the paper: 4)")
     ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
@@ -403,9 +404,11 @@ def main(argv=None):
             print(f"[train] --resume: no {last} yet, starting fresh", file=sys.stderr)
     # command-line settings win over the config, also over a resumed checkpoint's
     for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
-                       ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment)):
+                       ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment),
+                       ("d_steps", args.d_steps)):
         if value is not None:
             setattr(cfg.train, key, value)
+    validate(cfg)  # the command line is checked like a config file ("train.d_steps must be >= 1")
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
 

@@ -70,9 +70,11 @@ def test_snapshot_is_compact_and_resumable(tiny_dataset, tmp_path):
     assert all(v.dtype == torch.float16 for v in snap["G"].values() if v.is_floating_point())
     T.atomic_save(snap, tmp_path / "snap.pt")
     assert (tmp_path / "snap.pt").stat().st_size < 0.6 * (tmp_path / "r" / "last.pt").stat().st_size
-    assert T.main(["--config", str(cfg), "--resume", str(tmp_path / "snap.pt"), "--steps", "3",
+    assert T.main(["--config", str(cfg), "--resume", str(tmp_path / "snap.pt"), "--steps", "3", "--d-steps", "1",
                    "--out", str(tmp_path / "r2"), "--no-progress"]) == 0
-    assert T.load_checkpoint(tmp_path / "r2" / "last.pt")["step"] == 3
+    resumed = T.load_checkpoint(tmp_path / "r2" / "last.pt")
+    assert resumed["step"] == 3
+    assert resumed["config"]["train"]["d_steps"] == 1   # a command-line setting wins over the snapshot's config
 
 
 def test_divergence_stops_and_keeps_last_checkpoint(tiny_dataset, tmp_path, monkeypatch):
