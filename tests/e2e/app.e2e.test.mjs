@@ -11,8 +11,11 @@ import { launchBrowser, openApp, resultsDir, ROOT, startPreview, startSubpathSer
 
 const publicDir = resolve(ROOT, process.env.ACTFORMER_PUBLIC_DIR || 'public');
 const manifest = JSON.parse(readFileSync(resolve(publicDir, 'models/manifest.json'), 'utf8'));
-const MODEL = manifest.models[0];
-const META = JSON.parse(readFileSync(resolve(publicDir, `models/${MODEL}.json`), 'utf8'));
+const readMeta = (id) => JSON.parse(readFileSync(resolve(publicDir, `models/${id}.json`), 'utf8'));
+// The deep tests run on the first multi-person model (the page's hardest case: several figures,
+// one BVH per person); the others are loaded by the "every model" test.
+const MODEL = manifest.models.find((id) => readMeta(id).persons > 1) ?? manifest.models[0];
+const META = readMeta(MODEL);
 const ACTION = META.classes[Math.min(1, META.classes.length - 1)];
 const OUT = resultsDir();
 
@@ -115,7 +118,7 @@ describe(`app on WASM (model ${MODEL})`, () => {
     const { page, context } = await openApp(browser, server.url, { query: '?model=no-such-model&action=moonwalk&seed=banana&backend=wasm' });
     try {
       const st = await appState(page);
-      assert.equal(st.model, MODEL);
+      assert.equal(st.model, manifest.models[0]); // the default: the manifest's first model
       assert.equal(st.action, 0);
       const notices = await page.locator('.notice').allTextContents();
       const text = notices.join('\n');
@@ -279,7 +282,7 @@ describe(`app on WASM (model ${MODEL})`, () => {
   it('every model in the manifest loads and generates in the page', { skip: manifest.models.length < 2 && 'only one model' }, async () => {
     const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&backend=wasm` });
     try {
-      for (const id of manifest.models.slice(1)) {
+      for (const id of manifest.models.filter((m) => m !== MODEL)) {
         await page.selectOption('#model', id);
         await page.waitForFunction((m) => window.__actformer.last()?.modelId === m, id, { timeout: 60_000 });
         assert.equal((await appState(page)).error, null);
