@@ -142,29 +142,40 @@ def bench_train(args):
 
 
 def bench_infer(args):
+    """Time per sample at B=1 and B=8: onnxruntime (Python, CPU) on the exported file (and its fp16
+    variant when there is one) against the PyTorch generator, same thread count, one run."""
+    import os
     import onnxruntime as ort
     from .sampling import load_sampler
-    torch.set_num_threads(args.threads or torch.get_num_threads())
+    threads = args.threads or torch.get_num_threads()
+    torch.set_num_threads(threads)
     so = ort.SessionOptions()
-    sess = ort.InferenceSession(args.model, so, providers=["CPUExecutionProvider"])
+    so.intra_op_num_threads = threads
+    files = {"onnxruntime": args.model}
+    fp16 = args.model[:-len(".onnx")] + ".fp16.onnx" if args.model.endswith(".onnx") else None
+    if fp16 and os.path.exists(fp16):
+        files["onnxruntime_fp16"] = fp16
+    sessions = {name: ort.InferenceSession(f, so, providers=["CPUExecutionProvider"]) for name, f in files.items()}
     sampler = load_sampler(args.model)
-    out = {"model": args.model, "onnx_bytes": __import__("os").path.getsize(args.model)}
-    torch_model = sampler.torch_model() if args.checkpoint is None else load_sampler(args.checkpoint).torch_model()
+    out = {"model": args.model, "threads": threads}
+    out.update({f"{name}_bytes": os.path.getsize(f) for name, f in files.items()})
+    torch_model = load_sampler(args.checkpoint).torch_model()
     for b in (1, 8):
         cls = np.zeros(b, dtype=np.int64)
         noise = np.random.default_rng(0).standard_normal((b, sampler.latent_size, sampler.frames)).astype(np.float32)
-        def run_ort():
-            sess.run(None, {"class_id": cls, "noise": noise})
+        runs = {name: (lambda s=sess: s.run(None, {"class_id": cls, "noise": noise})) for name, sess in sessions.items()}
         def run_torch():
             with torch.no_grad():
                 torch_model(torch.from_numpy(cls), torch.from_numpy(noise))
-        for name, fn in (("onnxruntime", run_ort), ("pytorch", run_torch)):
+        runs["pytorch"] = run_torch
+        for name, fn in runs.items():
             fn()
             n = max(3, args.cycles * 3)
             start = time.perf_counter()
             for _ in range(n):
                 fn()
             out[f"{name}_ms_per_sample_B{b}"] = round((time.perf_counter() - start) / n / b * 1000, 3)
+        out[f"pytorch_over_onnxruntime_B{b}"] = round(out[f"pytorch_ms_per_sample_B{b}"] / out[f"onnxruntime_ms_per_sample_B{b}"], 2)
     print(json.dumps(out, indent=1))
 
 
@@ -179,7 +190,7 @@ def main(argv=None):
     tr.add_argument("--no-bf16", action="store_true")
     inf = sub.add_parser("infer")
     inf.add_argument("--model", required=True)
-    inf.add_argument("--checkpoint")
+    inf.add_argument("--checkpoint", required=True, help="the training checkpoint the ONNX was exported from")
     inf.add_argument("--cycles", type=int, default=5)
     inf.add_argument("--threads", type=int, default=0)
     args = ap.parse_args(argv)

@@ -232,3 +232,20 @@ def test_export_falls_back_to_the_torchscript_exporter(monkeypatch, capsys):
     with torch.no_grad():
         ref = model(torch.tensor([0, 1]), torch.from_numpy(noise)).numpy()
     assert np.abs(got - ref).max() < 1e-4
+
+
+def test_inference_bench_reports_every_runtime(exported, capsys):
+    """`bench infer` times onnxruntime on the file and its fp16 variant against PyTorch (numbers, not
+    a timing assertion) and its ratio is the ratio of the times it prints."""
+    from actformer.bench import main
+    tmp, meta = exported
+    main(["infer", "--model", str(tmp / "models" / "tiny.onnx"), "--checkpoint", str(tmp / "run" / "last.pt"),
+          "--cycles", "1", "--threads", "1"])
+    out = json.loads(capsys.readouterr().out)
+    assert out["onnxruntime_bytes"] == meta["onnx"]["bytes"] and out["threads"] == 1
+    assert ("onnxruntime_fp16_bytes" in out) == bool(meta.get("onnx_fp16"))
+    for b in (1, 8):
+        for name in ("onnxruntime", "pytorch") + (("onnxruntime_fp16",) if meta.get("onnx_fp16") else ()):
+            assert out[f"{name}_ms_per_sample_B{b}"] > 0
+        ratio = out[f"pytorch_ms_per_sample_B{b}"] / out[f"onnxruntime_ms_per_sample_B{b}"]
+        assert abs(out[f"pytorch_over_onnxruntime_B{b}"] - ratio) < 0.01 + 0.01 * ratio
