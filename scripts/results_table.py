@@ -1,6 +1,6 @@
 """Rewrite the README's results section from docs/results/<id>.json and public/models/<id>.json.
 
-    .venv/bin/python scripts/results_table.py cmu-2p bandai-1p
+    .venv/bin/python scripts/results_table.py bandai-1p cmu-2p
 """
 import json
 import re
