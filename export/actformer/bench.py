@@ -151,12 +151,11 @@ def bench_infer(args):
     torch.set_num_threads(threads)
     so = ort.SessionOptions()
     so.intra_op_num_threads = threads
-    files = {"onnxruntime": args.model}
-    fp16 = args.model[:-len(".onnx")] + ".fp16.onnx" if args.model.endswith(".onnx") else None
-    if fp16 and os.path.exists(fp16):
-        files["onnxruntime_fp16"] = fp16
-    sessions = {name: ort.InferenceSession(f, so, providers=["CPUExecutionProvider"]) for name, f in files.items()}
     sampler = load_sampler(args.model)
+    files = {"onnxruntime": args.model}
+    if sampler.meta.get("onnx_fp16"):  # listed by the export only when within 1 mm of fp32
+        files["onnxruntime_fp16"] = os.path.join(os.path.dirname(args.model), sampler.meta["onnx_fp16"]["file"])
+    sessions = {name: ort.InferenceSession(f, so, providers=["CPUExecutionProvider"]) for name, f in files.items()}
     out = {"model": args.model, "threads": threads}
     out.update({f"{name}_bytes": os.path.getsize(f) for name, f in files.items()})
     torch_model = load_sampler(args.checkpoint).torch_model()
