@@ -9,7 +9,7 @@ import argparse
 import numpy as np
 import torch
 
-from actformer.config import from_dict
+from actformer.config import from_checkpoint_dict
 from actformer.data.feeder import Feeder
 from actformer.discriminator import Discriminator
 from actformer.generator import motion_to_channels
@@ -29,7 +29,7 @@ def main():
     args = ap.parse_args()
     torch.set_num_threads(1)
     ckpt = load_checkpoint(args.checkpoint)
-    cfg = from_dict(ckpt["config"])
+    cfg = from_checkpoint_dict(ckpt["config"])
     if cfg.model.persons != 2:
         raise SystemExit(f"{args.checkpoint}: the probe is for two-person models (this one has {cfg.model.persons})")
     disc = Discriminator(cfg.model)

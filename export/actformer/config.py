@@ -27,6 +27,19 @@ class ModelConfig:
     spectral_norm_d: bool = True
     gp_scale: float = 100.0     # s_c = gp_scale * (c + 1) / Z
     num_joints: int = 25
+    # How the networks are built and initialised. The defaults are the official ActFormer code's
+    # (Szy-Young/ActFormer); LEGACY_NETWORKS lists this project's first choices, kept as options.
+    d_spectral_norm: str = "layer"  # layer: one sigma per graph-conv layer, all joints stacked | joint: one per joint
+    d_flow: str = "backward"        # backward: x[t] - x[t-1], zero first frame | forward: x[t+1] - x[t], zero last
+    d_final_pad: int = 1            # time padding of the final conv (1: 3 windows at T = 60, the last frames covered)
+    g_final_norm_sn: bool = True    # spectral norm on the generator's final LayerNorm (gain scaled to unit norm)
+    init: str = "paper"             # paper: N(0, 0.02) weights, zero biases, LN gain N(1, 0.02) | torch: PyTorch defaults
+
+
+# The networks as this project first built them (before issue 11). Checkpoints written before
+# these keys existed carry none of them and were trained with these values.
+LEGACY_NETWORKS = {"d_spectral_norm": "joint", "d_flow": "forward", "d_final_pad": 0,
+                   "g_final_norm_sn": False, "init": "torch"}
 
 
 @dataclass
@@ -97,6 +110,10 @@ def validate(cfg: Config):
         (m.depth >= 1, "model.depth must be >= 1"),
         (m.out_normalize in ("skeleton", "smpl", "none"), f"model.out_normalize must be skeleton|smpl|none, got {m.out_normalize!r}"),
         (m.num_joints == 25, "model.num_joints must be 25 (the canonical NTU-25 skeleton)"),
+        (m.d_spectral_norm in ("layer", "joint"), f"model.d_spectral_norm must be layer|joint, got {m.d_spectral_norm!r}"),
+        (m.d_flow in ("backward", "forward"), f"model.d_flow must be backward|forward, got {m.d_flow!r}"),
+        (m.d_final_pad in (0, 1), f"model.d_final_pad must be 0 or 1, got {m.d_final_pad!r}"),
+        (m.init in ("paper", "torch"), f"model.init must be paper|torch, got {m.init!r}"),
         (t.batch_size >= 1, "train.batch_size must be >= 1"),
         (t.lr_g > 0 and t.lr_d > 0, "train.lr_g and train.lr_d must be > 0"),
         (len(t.betas) == 2 and all(0 <= b < 1 for b in t.betas), "train.betas must be two floats in [0, 1)"),
@@ -123,6 +140,21 @@ def from_dict(values, where="config"):
         model=_fill(ModelConfig, values.get("model"), f"{where}: model"),
         train=_fill(TrainConfig, values.get("train"), f"{where}: train"),
     )
+    return validate(cfg)
+
+
+def from_checkpoint_dict(values, where="checkpoint: config"):
+    """A config stored in a checkpoint. Keys that did not exist when it was written take the values
+    the checkpoint was trained with (LEGACY_NETWORKS), not today's defaults."""
+    if isinstance(values, dict) and isinstance(values.get("model"), dict):
+        values = {**values, "model": {**LEGACY_NETWORKS, **values["model"]}}
+    return from_dict(values, where=where)
+
+
+def use_legacy_networks(cfg: Config):
+    """Switch cfg's networks to LEGACY_NETWORKS (before training starts: the weights differ)."""
+    for key, value in LEGACY_NETWORKS.items():
+        setattr(cfg.model, key, value)
     return validate(cfg)
 
 

@@ -1,12 +1,16 @@
 """GCN discriminator of ActFormer: unshared (per-joint) graph convolutions, graph pooling by
-maximal-independent-set coarsening (25 -> 11 -> 5 joints), projection conditioning on the class."""
+maximal-independent-set coarsening (25 -> 11 -> 5 joints), projection conditioning on the class.
+
+By default it computes what the official code computes (checked with mapped weights): one spectral
+norm per graph-conv layer over all joints' weights, motion flow x[t] - x[t-1], the final conv
+padded in time so that it covers the last frames, N(0, 0.02) initialisation."""
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
 from .config import ModelConfig
 from .graph import hop_kernel, ntu_pyramid
-from .layers import spectral_norm
+from .layers import paper_init_, raw_weight, spectral_norm
 
 
 class NodeGraphConv(nn.Module):
@@ -16,13 +20,14 @@ class NodeGraphConv(nn.Module):
     Layout [N, V, C, T] in and [N, W, C, T] out: the grouped conv reads it as a view and the hop
     aggregation is one matmul, so no activation is permuted between layers."""
 
-    def __init__(self, in_ch, out_ch, kernel, kt, stride, pad, bias, sn):
+    def __init__(self, in_ch, out_ch, kernel, kt, stride, pad, bias, sn, sn_per_joint=False):
         super().__init__()
         self.num_hops, self.out_nodes, self.in_nodes = kernel.shape
         self.out_ch = out_ch
         self.conv = nn.Conv1d(self.in_nodes * in_ch, self.in_nodes * self.num_hops * out_ch, kt,
                               stride=stride, padding=pad, groups=self.in_nodes, bias=bias)
-        spectral_norm(self.conv, groups=self.in_nodes, enabled=sn)  # sigma per joint
+        # one sigma for the whole layer (all joints' blocks stacked), or one per joint
+        spectral_norm(self.conv, groups=self.in_nodes if sn_per_joint else 1, enabled=sn)
         # A[k, w, v] -> [W, V*K] matching the conv's output channel order (v, k, c)
         flat = torch.as_tensor(kernel).permute(1, 2, 0).reshape(self.out_nodes, self.in_nodes * self.num_hops)
         self.register_buffer("A", flat.contiguous(), persistent=False)
@@ -57,24 +62,38 @@ class Discriminator(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.cfg = cfg
-        sn = cfg.spectral_norm_d
+        sn, per_joint = cfg.spectral_norm_d, cfg.d_spectral_norm == "joint"
         (adj0, _), (adj1, kept1), (adj2, kept2) = ntu_pyramid(3)
         in_ch = 2 * 3 * cfg.persons  # positions + motion flow, all persons per joint
         self.layers = nn.ModuleList([
-            NodeGraphConv(in_ch, 32, hop_kernel(adj0, list(range(25))), 5, 1, 2, True, sn),
-            NodeGraphConv(32, 64, hop_kernel(adj0, kept1), 4, 2, 1, False, sn),     # 25 -> 11
-            NodeGraphConv(64, 128, hop_kernel(adj1, kept2), 4, 2, 1, False, sn),    # 11 -> 5
-            NodeGraphConv(128, 256, hop_kernel(adj2, list(range(len(adj2)))), 4, 2, 1, False, sn),
+            NodeGraphConv(in_ch, 32, hop_kernel(adj0, list(range(25))), 5, 1, 2, True, sn, per_joint),
+            NodeGraphConv(32, 64, hop_kernel(adj0, kept1), 4, 2, 1, False, sn, per_joint),     # 25 -> 11
+            NodeGraphConv(64, 128, hop_kernel(adj1, kept2), 4, 2, 1, False, sn, per_joint),    # 11 -> 5
+            NodeGraphConv(128, 256, hop_kernel(adj2, list(range(len(adj2)))), 4, 2, 1, False, sn, per_joint),
         ])
-        self.final_conv = spectral_norm(nn.Conv2d(256, 512, (4, len(adj2)), stride=2), enabled=sn)
+        # [B, C, T, V] layout: 4 frames x all 5 joints, stride 2 in time, padded by d_final_pad frames
+        # (1: 3 windows over the 7 steps left at T = 60, so the clip's last frames are judged too)
+        self.final_conv = spectral_norm(nn.Conv2d(256, 512, (4, len(adj2)), stride=2, padding=(cfg.d_final_pad, 0)), enabled=sn)
         self.linear = spectral_norm(nn.Linear(512, 1), enabled=sn)
         self.class_embed = spectral_norm(nn.Embedding(cfg.num_classes, 512), enabled=sn)
+        if cfg.init == "paper":
+            paper_init_(self)
+            nn.init.orthogonal_(raw_weight(self.class_embed))
+            if sn:
+                self.class_embed.parametrizations.weight[0].reset(raw_weight(self.class_embed))
+
+    def motion_flow(self, x):
+        """Frame differences of [..., T]: backward (x[t] - x[t-1], zero first frame, the paper's code)
+        or forward (x[t+1] - x[t], zero last frame)."""
+        zero = torch.zeros_like(x[..., :1])
+        if self.cfg.d_flow == "backward":
+            return torch.cat([zero, x[..., 1:] - x[..., :-1]], -1)
+        return torch.cat([x[..., 1:] - x[..., :-1], zero], -1)
 
     def forward(self, x, class_id):
         """x: canonical motion [B, P*3, 25, T]; class_id [B] -> realness logits [B]."""
         x = x.permute(0, 2, 1, 3)                                   # [B, V, C, T]
-        flow = torch.cat([x[..., 1:] - x[..., :-1], torch.zeros_like(x[..., :1])], -1)
-        h = torch.cat([x, flow], 2)
+        h = torch.cat([x, self.motion_flow(x)], 2)
         for layer in self.layers:
             h = F.leaky_relu(layer(h), 0.2)
         h = F.leaky_relu(self._final_conv(h), 0.2).sum(dim=1)      # sum over time (and space)
@@ -86,9 +105,9 @@ class Discriminator(nn.Module):
         oneDNN's Conv2d for this shape took ~0.4 s of a 2 s cycle (fp32 fwd+bwd; its bf16 kernel
         returned non-finite values at batch >= 32), the matmul is ~20x faster."""
         conv = self.final_conv
-        (kt, kv), (st, _) = conv.kernel_size, conv.stride
+        (kt, kv), (st, _), (pt, _) = conv.kernel_size, conv.stride, conv.padding
         b, v, c, _ = h.shape
         assert kv == v, "the final conv spans all joints"
-        cols = h.unfold(3, kt, st)                                  # [B, V, C, T', kt]
+        cols = F.pad(h, (pt, pt)).unfold(3, kt, st)                                  # [B, V, C, T', kt]
         cols = cols.permute(0, 3, 2, 4, 1).reshape(b, cols.shape[3], c * kt * v)  # (c, kt, v) like the weight
         return F.linear(cols, conv.weight.view(conv.out_channels, -1), conv.bias)

@@ -182,10 +182,10 @@ def fit_root_smoothing(gen, limb_lengths, dataset, samples=500, seed=0, max_sigm
 def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=None, manifest=None, fp16=True,
            use_ema=True, quiet=False, smooth_root=0.0, smooth_limbs=0.0):
     from .train import load_checkpoint
-    from .config import from_dict
+    from .config import from_checkpoint_dict
     log = (lambda *a: None) if quiet else (lambda *a: print("[export]", *a, file=sys.stderr))
     ckpt = load_checkpoint(checkpoint)
-    cfg = from_dict(ckpt["config"], where=f"{checkpoint}: config")
+    cfg = from_checkpoint_dict(ckpt["config"], where=f"{checkpoint}: config")
     m = cfg.model
     out_prefix = Path(out_prefix)
     model_id = out_prefix.name

@@ -13,7 +13,7 @@ import torch.nn.functional as F
 
 from .config import ModelConfig
 from .gp import apply_gp, gp_sqrt_factors
-from .layers import spectral_norm
+from .layers import paper_init_, spectral_norm
 
 
 def _linear(d_in, d_out, sn, bias=True):
@@ -85,7 +85,7 @@ class Generator(nn.Module):
         self.input_proj = _linear(cfg.latent_size, d, sn)
         self.class_embed = nn.Embedding(cfg.num_classes, d)
         nn.init.orthogonal_(self.class_embed.weight)
-        self.pos_embed = nn.Parameter(self._init_pos_embed(t + 1, p, d))
+        self.pos_embed = nn.Parameter(self._init_pos_embed(t + 1, p, d, paper=cfg.init == "paper"))
         blocks = []
         for _ in range(cfg.depth):
             if p > 1:  # single-person data has no interaction to model
@@ -93,21 +93,30 @@ class Generator(nn.Module):
             blocks.append(Block(d, cfg.num_heads, cfg.mlp_ratio, sn))
         self.blocks = nn.ModuleList(blocks)
         self.block_kinds = (["I", "T"] if p > 1 else ["T"]) * cfg.depth
-        self.norm = nn.LayerNorm(d, eps=1e-6)
+        # The official code spectrally normalises this LayerNorm: its gain vector is divided by its
+        # norm, so the head starts with small pre-tanh activations (std ~0.05 instead of ~0.65).
+        self.norm = spectral_norm(nn.LayerNorm(d, eps=1e-6), enabled=sn and cfg.g_final_norm_sn)
         out_dim = {"skeleton": 3 * cfg.num_joints, "none": 3 * cfg.num_joints, "smpl": 3 + 6 * cfg.num_joints}[cfg.out_normalize]
         self.output_proj = _linear(d, out_dim, sn)
-        self.apply(self._init_weights)
+        if cfg.init == "paper":
+            paper_init_(self)
+        else:
+            self.apply(self._init_weights)
 
     @staticmethod
-    def _init_pos_embed(length, persons, dim):
+    def _init_pos_embed(length, persons, dim, paper=True):
         # First half of the channels encodes time (shared by persons), second half the person.
         half = dim // 2
-        temporal = torch.randn(length, 1, half) * 0.02
-        person = torch.randn(1, persons, dim - half) * 0.02
+        if paper:  # truncated normal, std 0.02, as the official code
+            temporal = nn.init.trunc_normal_(torch.empty(length, 1, half), std=0.02)
+            person = nn.init.trunc_normal_(torch.empty(1, persons, dim - half), std=0.02)
+        else:
+            temporal = torch.randn(length, 1, half) * 0.02
+            person = torch.randn(1, persons, dim - half) * 0.02
         return torch.cat([temporal.expand(length, persons, half), person.expand(length, persons, dim - half)], -1).clone()
 
     @staticmethod
-    def _init_weights(m):
+    def _init_weights(m):  # init: torch (this project's first choice)
         if isinstance(m, nn.Linear):
             nn.init.trunc_normal_(m.weight, std=0.02)
             if m.bias is not None:

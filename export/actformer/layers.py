@@ -9,18 +9,27 @@ class SpectralNorm(nn.Module):
     """W / sigma(W), one power iteration per training forward (Miyato et al. 2018).
 
     groups > 1 treats the weight as `groups` independent matrices stacked on dim 0 and normalises
-    each by its own sigma: the discriminator's unshared per-joint convolutions are one grouped conv.
+    each by its own sigma (the per-joint option for the discriminator's unshared graph convs).
+    groups = 1 on a grouped conv's weight normalises all joints' blocks stacked as one matrix
+    [V*K*C_out, C_in*kt], as the official code does: one sigma per layer, blocks below 1.
     """
 
     def __init__(self, weight: torch.Tensor, groups: int = 1, eps: float = 1e-12):
         super().__init__()
         self.groups, self.eps = groups, eps
         rows = weight.shape[0] // groups
-        mat = weight.detach().reshape(groups, rows, -1)
-        u = F.normalize(torch.randn(groups, rows, generator=torch.Generator().manual_seed(0)), dim=1, eps=eps)
-        v = F.normalize(torch.bmm(mat.transpose(1, 2), u.unsqueeze(2)).squeeze(2), dim=1, eps=eps)
-        self.register_buffer("u", u)
-        self.register_buffer("v", v)
+        self.register_buffer("u", torch.empty(groups, rows))
+        self.register_buffer("v", torch.empty(groups, weight.numel() // weight.shape[0]))
+        self.reset(weight)
+
+    @torch.no_grad()
+    def reset(self, weight):
+        """Fresh singular-vector estimates for `weight` (after it is re-initialised)."""
+        mat = weight.detach().float().reshape(self.groups, self.u.shape[1], -1)
+        u = F.normalize(torch.randn(self.u.shape, generator=torch.Generator().manual_seed(0)), dim=1, eps=self.eps)
+        v = F.normalize(torch.bmm(mat.transpose(1, 2), u.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
+        self.u.copy_(u)
+        self.v.copy_(v)
 
     def forward(self, weight):
         # fp32 always: under bf16 autocast the power iteration and sigma would lose too much
@@ -45,6 +54,31 @@ def spectral_norm(module: nn.Module, groups: int = 1, enabled: bool = True):
     if enabled:
         parametrize.register_parametrization(module, "weight", SpectralNorm(module.weight, groups))
     return module
+
+
+def raw_weight(module: nn.Module):
+    """The trained tensor behind module.weight (the parametrisation's original when normalised)."""
+    if parametrize.is_parametrized(module, "weight"):
+        return module.parametrizations.weight.original
+    return module.weight
+
+
+@torch.no_grad()
+def paper_init_(model: nn.Module):
+    """The official ActFormer initialisation (its weights_init): conv and linear weights N(0, 0.02),
+    biases 0, LayerNorm gains N(1, 0.02). Embeddings are left to their modules (orthogonal)."""
+    for m in model.modules():
+        if isinstance(m, (nn.Linear, nn.Conv1d, nn.Conv2d)):
+            raw_weight(m).normal_(0.0, 0.02)
+        elif isinstance(m, nn.LayerNorm):
+            raw_weight(m).normal_(1.0, 0.02)
+        else:
+            continue
+        if m.bias is not None:
+            m.bias.zero_()
+        if parametrize.is_parametrized(m, "weight"):
+            m.parametrizations.weight[0].reset(raw_weight(m))
+    return model
 
 
 def fold_spectral_norm(model: nn.Module):

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .config import Config, ConfigError, from_dict, load_config, to_dict, validate
+from .config import LEGACY_NETWORKS, Config, ConfigError, from_checkpoint_dict, load_config, to_dict, use_legacy_networks, validate
 from .discriminator import Discriminator
 from .generator import Generator, motion_to_channels
 
@@ -123,7 +123,7 @@ def load_checkpoint(path):
 
 def generator_from_checkpoint(ckpt, use_ema=True, where="checkpoint"):
     """(generator in eval mode, Config) from an already loaded checkpoint or snapshot."""
-    cfg = from_dict(ckpt["config"], where=f"{where}: config")
+    cfg = from_checkpoint_dict(ckpt["config"], where=f"{where}: config")
     if use_ema and ckpt.get("G_ema") is not None:
         gen = plain_generator(cfg.model)
         gen.load_state_dict({k: v.float() for k, v in ckpt["G_ema"].items()})
@@ -358,6 +358,10 @@ def parse_args(argv=None):
     ap.add_argument("--seed", type=int)
     ap.add_argument("--augment", type=float, help="probability of each discriminator-input augmentation (0 = off)")
     ap.add_argument("--d-steps", type=int, help="discriminator steps per generator step (the paper: 4)")
+    ap.add_argument("--networks", choices=["paper", "legacy"],
+                    help="paper: the official code's networks (the configs' default); legacy: this project's first "
+                         "networks (per-joint spectral norm, forward flow, unpadded final conv, PyTorch init). "
+                         "A fresh run only: a resumed run keeps its checkpoint's networks")
     ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
@@ -391,7 +395,7 @@ def main(argv=None):
     out_dir = Path(args.out) if args.out else None
     if args.resume and args.resume != "auto":
         resume_ckpt = load_checkpoint(args.resume)
-        cfg = from_dict(resume_ckpt["config"], where=f"{args.resume}: config")
+        cfg = from_checkpoint_dict(resume_ckpt["config"], where=f"{args.resume}: config")
     else:
         cfg = load_config(args.config)
     out_dir = out_dir or RUNS_DIR / cfg.name
@@ -399,7 +403,7 @@ def main(argv=None):
         last = out_dir / "last.pt"
         if last.exists():
             resume_ckpt = load_checkpoint(last)
-            cfg = from_dict(resume_ckpt["config"], where=f"{last}: config")
+            cfg = from_checkpoint_dict(resume_ckpt["config"], where=f"{last}: config")
         elif rank == 0:
             print(f"[train] --resume: no {last} yet, starting fresh", file=sys.stderr)
     # command-line settings win over the config, also over a resumed checkpoint's
@@ -408,6 +412,14 @@ def main(argv=None):
                        ("d_steps", args.d_steps)):
         if value is not None:
             setattr(cfg.train, key, value)
+    if args.networks is not None:
+        if resume_ckpt is not None:
+            stored = from_checkpoint_dict(resume_ckpt["config"]).model
+            if (args.networks == "legacy") != all(getattr(stored, k) == v for k, v in LEGACY_NETWORKS.items()):
+                raise ConfigError(f"--networks {args.networks}: the checkpoint being resumed was trained with other "
+                                  f"networks; its weights cannot change architecture (start a fresh run)")
+        elif args.networks == "legacy":
+            use_legacy_networks(cfg)
     validate(cfg)  # the command line is checked like a config file ("train.d_steps must be >= 1")
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
