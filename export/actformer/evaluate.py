@@ -1,39 +1,45 @@
-"""Evaluate a generator against real data with an ST-GCN recognizer (ACTOR / ActFormer protocol).
+"""Evaluate a generator against real data with an ST-GCN recognizer (ACTOR / ActFormer metrics,
+with references that mean what they say).
 
-Each of `repeats` rounds generates `samples_per_class` 60-frame sequences per class (i.i.d.
-normal noise, the model applies its GP prior) and draws as many real windows per class from the
-test split. Both sets are scored the same way:
-  fid_train / fid_test   FID of the set's features vs the real training / test split statistics
-  fid_agg_*              the same with the per-person (max over persons) recognizer, P > 1 only
-  accuracy               mean per-class recall of the recognizer (label = conditioning class)
-  diversity              mean feature distance of 200 random pairs
-  multimodality          mean feature distance of 20 same-class pairs per class
-  joint_speed, root_speed, root_jitter, partner_distance
-                         motion statistics read off the joints in metres and seconds (no
-                         recognizer; metrics.motion_statistics): what the features cannot see
-and each is reported as mean +- 95% interval over the rounds (accuracy is null - not applicable - for a
-one-class dataset, where it is trivially 1, and with transfer features). The real row is the reference: a
-perfect generator matches it (its FID against the test statistics is the crop-to-crop noise floor).
+One protocol for every column. The classes are those with held-out takes (at least two held-out
+and two training takes each; `--classes all` evaluates every class, and all-class numbers are
+also reported as their own, separately labelled row). Every statistic uses `samples_per_class`
+windows per class, real and generated alike, every window is grounded the same way (lowest foot
+of the window at y = 0), and one recognizer scores them all. In each of `repeats` rounds:
 
-Real windows are the GAN's own: the training Feeder's random crops (takes weighted by their number
-of start frames, roots re-centred in x, z). Each split's feature statistics are computed once per
-run from about `stat_windows` such crops, class-balanced like the generated set, and each FID
-compares the classes both sets have (some classes have no test takes; they are missing from the
-real row).
+  - the held-out takes of each class are split at random into two disjoint halves, X (the
+    reference) and Y (the probe), and so are the training takes (X', Y'); within each half the
+    takes are resampled with replacement (a bootstrap over takes), then windows are cropped;
+  - generated samples are drawn with fresh noise.
+
+Rows (generated | reference, each reference named for what it is):
+  fid_heldout   generated vs held-out X  | held-out floor: held-out Y vs held-out X (real motion
+                scored against real takes it does not contain; the headline's yardstick)
+  fid_train     generated vs training X' | training floor: training Y' vs training X'
+  fid_heldout_copy                         training Y' vs held-out X: what a generator that
+                copied its training takes exactly would score on the headline (style shift)
+  accuracy, diversity, multimodality, motion statistics
+                generated                | held-out Y windows
+  edge_step_ratio  over 8 clips per class: the 95th percentile of the largest joint jump per
+                frame in the first and last 3 steps / the same in the middles (real: ~1.0)
+  edge_worst_ratio the worst such jump at the ends / the middles' 95th percentile (a maximum,
+                so read it against the real windows' value, same count)
+  ratio         generated / floor per round, for each FID
+Intervals: the 2.5-97.5 percentile range of the per-round values, i.e. what a value varies by
+when the noise, the crops AND the held-out / training takes are redrawn. They do not cover the
+recognizer's own training randomness (one recognizer).
+
+The recognizer must list the takes it was trained on, and none may be held-out (else refused).
 
 Transfer features (--transfer RECOGNIZER_DATASET): a dataset with one class (cmu-2p) cannot train
 a recognizer, so a single-person recognizer trained on ANOTHER dataset (e.g. bandai-1p) serves as a
-per-person feature extractor: it runs on each person alone (C = 3, each person re-centred on its
-own root in x, z as in its training windows) and its features are max-pooled over persons. These
-features feed FID (train and test), diversity and multimodality, for generated and real data
-alike; accuracy is null (a foreign recognizer's classes are not the dataset's). The recognizer is
-checked against its own training dataset (the file given to --transfer), not the evaluated one,
-and the JSON records which it was. The features are blind to where the persons stand relative to
-each other.
+per-person feature extractor: it runs on each person alone (each re-centred on its own root in x,
+z) and its features are max-pooled over persons. Accuracy is then null; the features are blind to
+where the persons stand relative to each other (partner_distance is reported separately).
 
     python -m actformer.evaluate --model CHECKPOINT_OR_ONNX --data DATASET --recognizer FILE \
         [--transfer RECOGNIZER_DATASET] [--out results.json] [--plot results.png] \
-        [--samples-per-class 100] [--repeats 20] [--seed 0]
+        [--samples-per-class 100] [--repeats 20] [--classes held-out|all] [--seed 0]
 """
 import argparse
 import json
@@ -44,7 +50,9 @@ from pathlib import Path
 import numpy as np
 
 from actformer import metrics
-from actformer.recognizer import load_recognizer, make_feeder, sample_windows
+from actformer.recognizer import ground, load_recognizer, make_feeder, sample_windows
+
+PROTOCOL_VERSION = 2
 
 
 @dataclass
@@ -54,16 +62,17 @@ class EvalConfig:
     diversity_pairs: int = 200
     multimodality_pairs: int = 20
     batch_size: int = 100  # generator and recognizer batch
-    stat_windows: int = 1000  # random windows for each real split's feature statistics
+    classes: str = "held-out"  # held-out: classes with >= 2 held-out and >= 2 training takes | all
+    edge_clips_per_class: int = 8
     seed: int = 0
 
 
-# lower FID is better; accuracy higher; diversity and multimodality should match the real row
+# lower FID is better; accuracy higher; the rest should match the reference
 METRICS = {
-    "fid_train": "FID vs real train",
-    "fid_test": "FID vs real test",
-    "fid_agg_train": "FID agg. vs train",
-    "fid_agg_test": "FID agg. vs test",
+    "fid_heldout": "FID vs held-out takes",
+    "fid_train": "FID vs training takes",
+    "fid_agg_heldout": "FID agg. vs held-out",
+    "fid_agg_train": "FID agg. vs training",
     "accuracy": "accuracy",
     "diversity": "diversity",
     "multimodality": "multimodality",
@@ -71,6 +80,17 @@ METRICS = {
     "root_speed": "root speed (m/s)",
     "root_jitter": "root jitter (m/s²)",
     "partner_distance": "partner dist. (m)",
+    "edge_step_ratio": "clip-end jumps (p95)",
+    "edge_worst_ratio": "clip-end worst jump",
+}
+
+REFERENCE_NAMES = {
+    "fid_heldout": "held-out floor: held-out takes vs disjoint held-out takes",
+    "fid_train": "training floor: training takes vs disjoint training takes",
+    "fid_agg_heldout": "held-out floor (per-person features)",
+    "fid_agg_train": "training floor (per-person features)",
+    "fid_heldout_copy": "a copy of the training takes, scored vs held-out takes",
+    "default": "real held-out takes",
 }
 
 
@@ -100,28 +120,6 @@ class TransferFeatures:
         return {"features": feats.reshape(n, p, -1).max(axis=1)}
 
 
-def real_windows_per_class(feeder, per_class, rng):
-    """`per_class` random windows of every class the split has."""
-    xs, ys = [], []
-    for c in np.unique(feeder.labels):
-        x, y = sample_windows(feeder, per_class, rng, takes=np.flatnonzero(feeder.labels == c))
-        xs.append(x)
-        ys.append(y)
-    return np.concatenate(xs), np.concatenate(ys)
-
-
-def real_features(feeder, recognizer, n, rng, batch_size=256):
-    """Recognizer features of about `n` random windows of a split, class-balanced like the
-    generated set (else a perfect generator of an imbalanced data set would not reach the real
-    reference). Returns {"features", ["features_agg"], "labels"}."""
-    if feeder is None:
-        return None
-    classes = np.unique(feeder.labels)
-    joints, labels = real_windows_per_class(feeder, math.ceil(n / len(classes)), rng)
-    emb = recognizer.embed(joints, batch_size)
-    return {**{k: emb[k] for k in ("features", "features_agg") if k in emb}, "labels": labels}
-
-
 def generate(sampler, class_ids, rng, batch_size, bar=None):
     """Sample the generator for each class id; noise i.i.d. N(0, 1) from `rng`."""
     out = []
@@ -134,29 +132,96 @@ def generate(sampler, class_ids, rng, batch_size, bar=None):
     return np.concatenate(out)
 
 
-def score(emb, labels, refs, num_classes, cfg, rng):
-    """All metrics of one embedded set; returns (scalar metrics, per-class recall). Without logits
-    (transfer features) or with one class, accuracy is None and the recall all nan."""
-    res = {}
-    for split in ("train", "test"):
-        ref = refs.get(split)
-        if ref is None:
+def protocol_classes(feeders, num_classes, rule):
+    """Class ids the protocol scores: with >= 2 held-out and >= 2 training takes (two disjoint
+    halves each), or every class (`all`), which then has no held-out floor where takes are few."""
+    def counts(f):
+        return np.bincount(f.labels, minlength=num_classes) if f is not None else np.zeros(num_classes, int)
+    train, test = counts(feeders["train"]), counts(feeders["test"])
+    if rule == "all":
+        return np.flatnonzero(train > 0)
+    if rule != "held-out":
+        raise ValueError(f"classes must be held-out|all, got {rule!r}")
+    keep = np.flatnonzero((train >= 2) & (test >= 2))
+    if len(keep) == 0:
+        raise ValueError("no class has two held-out and two training takes, so there is no held-out floor; "
+                         "use --classes all (generated vs training takes only)")
+    return keep
+
+
+def split_takes(feeder, classes, rng):
+    """Per class, a random partition of the feeder's takes into disjoint halves X (reference,
+    the larger on odd counts) and Y (probe), each resampled with replacement: {class: take indices}."""
+    x, y = {}, {}
+    for c in classes:
+        idx = rng.permutation(np.flatnonzero(feeder.labels == c))
+        if len(idx) < 2:
+            raise ValueError(f"class {c} has {len(idx)} take(s) in the {feeder.split} split; two halves need 2")
+        half = (len(idx) + 1) // 2
+        x[c] = rng.choice(idx[:half], size=half, replace=True)
+        y[c] = rng.choice(idx[half:], size=len(idx) - half, replace=True)
+    return x, y
+
+
+def windows(feeder, takes_by_class, per_class, rng):
+    """`per_class` grounded windows of each class, cropped from the given (resampled) takes."""
+    xs, ys = [], []
+    for c, takes in takes_by_class.items():
+        x, y = sample_windows(feeder, per_class, rng, takes=takes)
+        xs.append(x)
+        ys.append(y)
+    return ground(np.concatenate(xs)), np.concatenate(ys)
+
+
+def check_recognizer_unseen(recognizer, dataset):
+    """A recognizer that saw held-out takes would flatter whatever resembles them: refuse it."""
+    seen = recognizer.meta.get("train_takes")
+    if seen is None:
+        raise ValueError("the recognizer does not list the takes it was trained on, so it cannot be shown "
+                         "to be blind to the held-out takes; retrain it (python -m actformer.recognizer train)")
+    held_out = {t.name for t in dataset.takes if t.split == "test"}
+    overlap = sorted(held_out & set(seen))
+    if overlap:
+        raise ValueError(f"the recognizer was trained on {len(overlap)} held-out take(s) ({overlap[:3]}...): "
+                         "its scores would favour them; train it on the training split only")
+
+
+def fids(emb_a, emb_b):
+    """FID of two embedded sets, on the plain features and (own multi-person recognizer) the
+    per-person aggregate features."""
+    out = {"": metrics.fid(emb_a["features"], emb_b["features"])}
+    if "features_agg" in emb_a:
+        out["agg_"] = metrics.fid(emb_a["features_agg"], emb_b["features_agg"])
+    return out
+
+
+def accuracy(emb, labels, num_classes):
+    if "logits" not in emb or num_classes < 2:
+        return None, np.full(num_classes, np.nan)  # one class: trivially 1; foreign recognizer
+    recall = metrics.per_class_recall(emb["logits"].argmax(1), labels, num_classes)
+    return float(np.nanmean(recall)), recall
+
+
+def first_per_class(labels, k):
+    return np.concatenate([np.flatnonzero(labels == c)[:k] for c in np.unique(labels)])
+
+
+def summarise(rows):
+    """{metric: {"mean", "lo", "hi", "values"}} over rounds (lo, hi: 2.5 / 97.5 percentiles)."""
+    out = {}
+    keys = dict.fromkeys(k for r in rows for k in r)
+    for k in keys:
+        vals = [r.get(k) for r in rows]
+        if all(v is None for v in vals):
+            out[k] = None  # not applicable
             continue
-        # compare the classes both sets have: some classes have no test takes
-        common = np.intersect1d(np.unique(labels), np.unique(ref["labels"]))
-        keep, keep_ref = np.isin(labels, common), np.isin(ref["labels"], common)
-        for feat, key in (("features", f"fid_{split}"), ("features_agg", f"fid_agg_{split}")):
-            if feat in emb:
-                res[key] = metrics.fid(emb[feat][keep], ref[feat][keep_ref])
-    if "logits" in emb and num_classes > 1:
-        recall = metrics.per_class_recall(emb["logits"].argmax(1), labels, num_classes)
-        res["accuracy"] = float(np.nanmean(recall))
-    else:  # one class: trivially 1; foreign recognizer: its classes are not these
-        recall = np.full(num_classes, np.nan)
-        res["accuracy"] = None
-    res["diversity"] = metrics.diversity(emb["features"], rng, cfg.diversity_pairs)
-    res["multimodality"] = metrics.multimodality(emb["features"], labels, rng, cfg.multimodality_pairs)
-    return res, recall
+        v = np.asarray([x for x in vals if x is not None and np.isfinite(x)], np.float64)
+        if len(v) == 0:
+            out[k] = None
+            continue
+        lo, hi = np.percentile(v, [2.5, 97.5])
+        out[k] = {"mean": float(v.mean()), "lo": float(lo), "hi": float(hi), "values": [float(x) for x in v]}
+    return out
 
 
 def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=False, recognizer_dataset=None):
@@ -179,52 +244,89 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
                              "dataset can only give transfer features: --transfer)")
         if recognizer.persons != dataset.persons:
             raise ValueError(f"persons: recognizer {recognizer.persons}, dataset {dataset.persons}")
+        check_recognizer_unseen(recognizer, dataset)
         extractor = recognizer
     frames = sampler.frames
     if frames != recognizer.frames:
         raise ValueError(f"model makes {frames} frames, the recognizer was trained on {recognizer.frames}")
     C, S = len(dataset.class_names), cfg.samples_per_class
-    rng = np.random.default_rng(cfg.seed)
-
     feeders = {s: make_feeder(dataset, s, frames) for s in ("train", "test")}
     if feeders["train"] is None:
         raise ValueError(f"dataset has no labelled training takes of >= {frames} frames")
-    refs = {s: real_features(f, extractor, max(cfg.stat_windows, len(f)), rng, cfg.batch_size)
-            for s, f in feeders.items() if f is not None}
-    real_split = "test" if feeders["test"] is not None else "train"
+    classes = protocol_classes(feeders, C, cfg.classes)
+    held_out = cfg.classes == "held-out"
+    all_classes = np.flatnonzero(np.bincount(feeders["train"].labels, minlength=C) > 0)
+    emb = lambda j: extractor.embed(j, cfg.batch_size)
 
-    class_ids = np.repeat(np.arange(C), S)
-    rows = {"generated": [], "real": []}
+    rows = {"generated": [], "real": [], "copy": [], "ratio": [], "all_generated": [], "all_train": []}
     recalls = {"generated": [], "real": []}
-    bar = tqdm(total=cfg.repeats * math.ceil(len(class_ids) / cfg.batch_size), desc="sampling",
-               disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=cfg.repeats, desc="evaluation rounds", disable=not progress, dynamic_ncols=True)
     for r in range(cfg.repeats):
         rr = np.random.default_rng([cfg.seed, r + 1])  # each round reproducible on its own
-        gen = generate(sampler, class_ids, rr, cfg.batch_size, bar)
-        m, rec = score(extractor.embed(gen, cfg.batch_size), class_ids, refs, C, cfg, rr)
-        m.update(metrics.motion_statistics(gen, dataset.fps))
-        rows["generated"].append(m)
-        recalls["generated"].append(rec)
-        real, real_labels = real_windows_per_class(feeders[real_split], S, rr)
-        m, rec = score(extractor.embed(real, cfg.batch_size), real_labels, refs, C, cfg, rr)
-        m.update(metrics.motion_statistics(real, dataset.fps))
-        rows["real"].append(m)
-        recalls["real"].append(rec)
-        acc = [x["accuracy"] for x in rows["generated"] if x["accuracy"] is not None]
-        bar.set_postfix(fid=f"{np.mean([x['fid_train'] for x in rows['generated']]):.2f}",
-                        acc=f"{np.mean(acc):.2f}" if acc else "n/a")
-    bar.close()
+        class_ids = np.repeat(all_classes, S)
+        gen_all = ground(generate(sampler, class_ids, rr, cfg.batch_size))
+        in_protocol = np.isin(class_ids, classes)
+        gen, gen_labels = gen_all[in_protocol], class_ids[in_protocol]
+        e_gen_all = emb(gen_all)
+        e_gen = {k: v[in_protocol] for k, v in e_gen_all.items()}
 
-    def summarise(rs):
-        out = {}
-        for k in METRICS:
-            vals = [x[k] for x in rs if k in x]
-            if vals and all(v is None for v in vals):
-                out[k] = None  # not applicable
-            elif vals:
-                mean, ci = metrics.mean_ci(vals)
-                out[k] = {"mean": mean, "ci": ci, "values": [float(v) for v in vals]}
-        return out
+        tx, ty = split_takes(feeders["train"], classes, rr)
+        train_x, _ = windows(feeders["train"], tx, S, rr)
+        train_y, _ = windows(feeders["train"], ty, S, rr)
+        e_tx, e_ty = emb(train_x), emb(train_y)
+        if held_out:
+            hx, hy = split_takes(feeders["test"], classes, rr)
+            held_x, _ = windows(feeders["test"], hx, S, rr)
+            probe, probe_labels = windows(feeders["test"], hy, S, rr)
+            e_hx, e_probe = emb(held_x), emb(probe)
+        else:  # no held-out takes for some classes: the training probe is the real column
+            probe, probe_labels, e_probe = train_y, np.repeat(classes, S), e_ty
+
+        g, real, copy, ratio = {}, {}, {}, {}
+        for prefix, v in fids(e_gen, e_tx).items():
+            g[f"fid_{prefix}train"] = v
+        for prefix, v in fids(e_ty, e_tx).items():
+            real[f"fid_{prefix}train"] = v
+        if held_out:
+            for prefix, v in fids(e_gen, e_hx).items():
+                g[f"fid_{prefix}heldout"] = v
+            for prefix, v in fids(e_probe, e_hx).items():
+                real[f"fid_{prefix}heldout"] = v
+            copy["fid_heldout"] = fids(e_ty, e_hx)[""]
+        for k in g:
+            if k.startswith("fid"):
+                ratio[k] = g[k] / max(real[k], 1e-12)
+        for who, d, e, labels, joints in (("generated", g, e_gen, gen_labels, gen),
+                                          ("real", real, e_probe, probe_labels, probe)):
+            d["accuracy"], rec = accuracy(e, labels, C)
+            recalls[who].append(rec)
+            d["diversity"] = metrics.diversity(e["features"], rr, cfg.diversity_pairs)
+            d["multimodality"] = metrics.multimodality(e["features"], labels, rr, cfg.multimodality_pairs)
+            d.update(metrics.motion_statistics(joints, dataset.fps))
+            clips = joints[first_per_class(labels, cfg.edge_clips_per_class)]
+            d["edge_step_ratio"] = metrics.edge_step_ratio(clips)
+            d["edge_worst_ratio"] = metrics.edge_worst_ratio(clips)
+        rows["generated"].append(g)
+        rows["real"].append(real)
+        rows["copy"].append(copy)
+        rows["ratio"].append(ratio)
+
+        # every class the training split has, generated vs all training takes (labelled apart)
+        train_all, train_all_labels = windows(feeders["train"], {c: np.flatnonzero(feeders["train"].labels == c)
+                                                                 for c in all_classes}, S, rr)
+        e_train_all = emb(train_all)
+        acc_all, _ = accuracy(e_gen_all, class_ids, C)
+        rows["all_generated"].append({"fid_train": fids(e_gen_all, e_train_all)[""], "accuracy": acc_all,
+                                      "diversity": metrics.diversity(e_gen_all["features"], rr, cfg.diversity_pairs),
+                                      "multimodality": metrics.multimodality(e_gen_all["features"], class_ids, rr,
+                                                                             cfg.multimodality_pairs)})
+        rows["all_train"].append({"diversity": metrics.diversity(e_train_all["features"], rr, cfg.diversity_pairs),
+                                  "multimodality": metrics.multimodality(e_train_all["features"], train_all_labels,
+                                                                         rr, cfg.multimodality_pairs)})
+        bar.update(1)
+        head = rows["generated"][-1].get("fid_heldout", rows["generated"][-1]["fid_train"])
+        bar.set_postfix(fid=f"{head:.2f}")
+    bar.close()
 
     def class_means(rs):
         a = np.array(rs)
@@ -241,41 +343,74 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
                     "dataset_sha256": recognizer.dataset_sha256, "class_names": list(recognizer.class_names),
                     "persons": recognizer.persons, "centring": "each person re-centred on its own root (x, z)"}
     else:
-        features = ("ST-GCN trained on this dataset (all persons on channels; 'agg': per-person, "
-                    "max over persons)" if dataset.persons > 1 else "ST-GCN trained on this dataset")
+        features = ("ST-GCN trained on this dataset's training takes (all persons on channels; 'agg': "
+                    "per-person, max over persons)" if dataset.persons > 1 else
+                    "ST-GCN trained on this dataset's training takes")
         rec_info = {"mode": "own", "dataset_sha256": recognizer.dataset_sha256}
+    names = [dataset.class_names[c] for c in classes]
+    n_windows = S * len(classes)
     return {
+        "protocol": {**asdict(cfg), "version": PROTOCOL_VERSION, "frames": frames,
+                     "class_ids": [int(c) for c in classes], "class_names": names,
+                     "class_rule": ("classes with >= 2 held-out and >= 2 training takes" if held_out
+                                    else "every class with training takes (no held-out floor)"),
+                     "windows": {"generated": n_windows, "real_probe": n_windows, "reference": n_windows,
+                                 "all_classes_generated": S * len(all_classes)},
+                     "grounding": "lowest foot of each window at y = 0, generated and real alike",
+                     "interval": "2.5-97.5 percentile of the per-round values; each round redraws the "
+                                 "generator noise, the crops, the random halves of the held-out and training "
+                                 "takes and a bootstrap of the takes within each half (not the recognizer)",
+                     "noise": "i.i.d. N(0,1) from numpy default_rng([seed, round])"},
         "generated": summarise(rows["generated"]),
         "real": summarise(rows["real"]),
+        "reference_names": {k: REFERENCE_NAMES.get(k, REFERENCE_NAMES["default"]) for k in METRICS},
+        "copy_of_training": summarise(rows["copy"]),
+        "ratio": summarise(rows["ratio"]),
+        "all_classes": {"class_names": [dataset.class_names[c] for c in all_classes],
+                        "note": "every class, generated vs all training takes (some classes have no held-out "
+                                "takes); a separate row, not comparable with the protocol's columns",
+                        "generated": summarise(rows["all_generated"]),
+                        "training_takes": summarise(rows["all_train"])},
         "per_class_accuracy": None if accuracy_na else {
             "class_names": list(dataset.class_names),
             "generated": class_means(recalls["generated"]),
             "real": class_means(recalls["real"])},
         "accuracy_note": accuracy_na,
         "features": features,
-        "protocol": {**asdict(cfg), "frames": frames, "interval": "95%: 1.96 std / sqrt(repeats)",
-                     "real_reference": f"{S} random windows per class of the {real_split} split "
-                                       f"(classes {sorted(set(feeders[real_split].labels.tolist()))})",
-                     "real_statistics": f"about {cfg.stat_windows} random windows per split (at least "
-                                        "its non-overlapping windows), class-balanced, once per run; "
-                                        "each FID uses the classes both sets have",
-                     "noise": "i.i.d. N(0,1) from numpy default_rng([seed, round])"},
         "dataset": {"sha256": dataset.sha256, "persons": dataset.persons, "classes": C,
-                    "windows": {s: (len(f) if f is not None else 0) for s, f in feeders.items()}},
+                    "takes": {s: (len(f.takes) if f is not None else 0) for s, f in feeders.items()}},
         "recognizer": {**rec_info, "variants": list(recognizer.nets),
                        "feature_dim": recognizer.nets["concat"].config.feature_dim,
+                       "selected": recognizer.meta.get("selected"),
                        "test_accuracy": recognizer.meta.get("final_test_acc")},
     }
 
 
+def cell(m, digits=3):
+    if m is None:
+        return "n/a"
+    return f"{m['mean']:.{digits}f} [{m['lo']:.{digits}f}, {m['hi']:.{digits}f}]"
+
+
 def format_table(results):
-    lines = [f"{'metric':<20} {'generated':>22} {'real (reference)':>22}"]
+    lines = [f"{'metric':<22} {'generated':>26} {'reference':>26} {'ratio':>8}  reference is"]
     for k, name in METRICS.items():
         if k not in results["generated"]:
             continue
         g, r = results["generated"][k], results["real"].get(k)
-        cell = lambda m: "n/a" if m is None else f"{m['mean']:.3f} ± {m['ci']:.3f}"
-        lines.append(f"{name:<20} {cell(g):>22} {cell(r):>22}")
+        ratio = results["ratio"].get(k)
+        lines.append(f"{name:<22} {cell(g):>26} {cell(r):>26} {ratio['mean'] if ratio else float('nan'):>8.2f}  "
+                     f"{results['reference_names'][k]}")
+    copy = results.get("copy_of_training", {}).get("fid_heldout")
+    if copy:
+        lines.append(f"{'copy of training':<22} {'':>26} {cell(copy):>26} {'':>8}  {REFERENCE_NAMES['fid_heldout_copy']}")
+    a = results["all_classes"]
+    lines.append(f"all {len(a['class_names'])} classes vs training takes: FID {cell(a['generated']['fid_train'])}, "
+                 f"accuracy {cell(a['generated']['accuracy'])}, diversity {cell(a['generated']['diversity'])} "
+                 f"(training takes {cell(a['training_takes']['diversity'])})")
+    p = results["protocol"]
+    lines.append(f"classes: {', '.join(p['class_names'])} ({p['class_rule']}); {p['samples_per_class']} windows per "
+                 f"class in every set; intervals: {p['interval']}")
     if results.get("features"):
         lines.append(f"features: {results['features']}")
     if results.get("accuracy_note"):
@@ -291,7 +426,7 @@ def plot_results(results, path):
     keys = [k for k in METRICS if k in results["generated"]]
     pc = results.get("per_class_accuracy")
     n_classes = len(pc["class_names"]) if pc else 0
-    fig = plt.figure(figsize=(max(10, 1.8 * len(keys), 0.16 * n_classes), 7.5 if pc else 3.8))
+    fig = plt.figure(figsize=(max(10, 1.6 * len(keys), 0.16 * n_classes), 7.5 if pc else 3.8))
     gs = fig.add_gridspec(2 if pc else 1, len(keys), height_ratios=[1, 1.2] if pc else [1])
     colors = {"generated": "tab:blue", "real": "tab:gray"}
     for i, k in enumerate(keys):
@@ -299,35 +434,34 @@ def plot_results(results, path):
         for j, who in enumerate(("generated", "real")):
             m = results[who].get(k)
             if m is not None:
-                ax.bar(j, m["mean"], yerr=m["ci"], color=colors[who], capsize=4)
+                ax.bar(j, m["mean"], yerr=[[m["mean"] - m["lo"]], [m["hi"] - m["mean"]]], color=colors[who], capsize=4)
         if all(results[who].get(k) is None for who in ("generated", "real")):
-            # not applicable (one class, or transfer features): say so rather than draw a fake bar
-            ax.text(0.5, 0.5, "n/a", transform=ax.transAxes, ha="center", va="center", fontsize=14,
-                    color="0.45")
+            ax.text(0.5, 0.5, "n/a", transform=ax.transAxes, ha="center", va="center", fontsize=14, color="0.45")
             ax.set_yticks([])
-        ax.set_xticks([0, 1], ["gen", "real"])
+        ref = "floor" if k.startswith("fid") else "real"
+        ax.set_xticks([0, 1], ["gen", ref])
         ax.set_xlim(-0.6, 1.6)
-        ax.set_title(METRICS[k], fontsize=9)
-        ax.tick_params(labelsize=8)
+        ax.set_title(METRICS[k], fontsize=8)
+        ax.tick_params(labelsize=7)
         ax.grid(axis="y", alpha=0.3)
     if pc:
         ax = fig.add_subplot(gs[1, :])
         x = np.arange(n_classes)
-        for off, who in ((-0.2, "generated"), (0.2, "real")):
+        for off, who, label in ((-0.2, "generated", "generated"), (0.2, "real", "real held-out takes")):
             vals = [np.nan if v is None else v for v in pc[who]]
-            ax.bar(x + off, vals, 0.4, color=colors[who], label=who)
-            for xi, v in zip(x, vals):  # tell "no data" (no test takes) apart from recall 0
+            ax.bar(x + off, vals, 0.4, color=colors[who], label=label)
+            for xi, v in zip(x, vals):  # tell "not in the protocol" apart from recall 0
                 if np.isnan(v):
-                    ax.text(xi + off, 0.02, "n/a", rotation=90, ha="center", va="bottom", fontsize=7,
-                            color=colors[who])
+                    ax.text(xi + off, 0.02, "n/a", rotation=90, ha="center", va="bottom", fontsize=7, color=colors[who])
         ax.set_xticks(x, pc["class_names"], rotation=45, ha="right", fontsize=8)
         ax.set(ylabel="recall", ylim=(0, 1.05))
-        ax.set_title("per-class recognition accuracy", loc="left", fontsize=10)
+        ax.set_title("per-class recognition accuracy (protocol classes)", loc="left", fontsize=10)
         ax.legend(fontsize=8, ncol=2, loc="lower right", bbox_to_anchor=(1, 1))
         ax.grid(axis="y", alpha=0.3)
     p = results["protocol"]
-    title = (f"generated vs real: {p['samples_per_class']} samples/class, {p['repeats']} repeats, "
-             f"mean ± 95% CI")
+    title = (f"generated vs real, {len(p['class_names'])} classes with held-out takes: {p['samples_per_class']} windows "
+             f"per class, {p['repeats']} rounds, bars: 2.5-97.5 percentile over rounds (noise, crops, takes)\n"
+             f"FID references are floors: real takes vs disjoint real takes")
     notes = []
     if str(results.get("features", "")).startswith("transfer"):
         notes.append(results["features"])
@@ -335,7 +469,7 @@ def plot_results(results, path):
         notes.append(f"accuracy {results['accuracy_note']}")
     if notes:
         title += "\n" + "; ".join(notes)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -369,8 +503,9 @@ def main(argv=None):
     p.add_argument("--samples-per-class", type=int, default=EvalConfig.samples_per_class)
     p.add_argument("--repeats", type=int, default=EvalConfig.repeats)
     p.add_argument("--batch-size", type=int, default=EvalConfig.batch_size)
-    p.add_argument("--stat-windows", type=int, default=EvalConfig.stat_windows,
-                   help="real windows per split for the FID statistics")
+    p.add_argument("--classes", choices=["held-out", "all"], default=EvalConfig.classes,
+                   help="held-out: the classes with held-out takes (two or more, and two training takes), "
+                        "scored against held-out floors; all: every class, against training takes only")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-ema", action="store_true", help="a .pt checkpoint's trained generator instead of its EMA")
     p.add_argument("--smooth-root", type=float, default=0.0, metavar="SIGMA",
@@ -390,7 +525,7 @@ def main(argv=None):
     recognizer = load_recognizer(a.recognizer, expected_sha256=rec_dataset.sha256, device=a.device)
     sampler = _load_sampler(a.model, use_ema=not a.no_ema, **smoothing)
     cfg = EvalConfig(samples_per_class=a.samples_per_class, repeats=a.repeats,
-                     batch_size=a.batch_size, stat_windows=a.stat_windows, seed=a.seed)
+                     batch_size=a.batch_size, classes=a.classes, seed=a.seed)
     results = evaluate(sampler, dataset, recognizer, cfg, transfer=bool(a.transfer),
                        recognizer_dataset=rec_dataset.name if a.transfer else None)
     results["recognizer"]["path"] = str(a.recognizer)

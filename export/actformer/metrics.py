@@ -121,3 +121,30 @@ def motion_statistics(joints, fps):
     if j.shape[1] > 1:
         out["partner_distance"] = float(np.linalg.norm(ground[:, 0] - ground[:, 1], axis=-1).mean())
     return out
+
+
+def edge_steps(joints, edge=3):
+    """joints (N, P, T, 25, 3) -> (ends, middle): the largest joint jump of each frame step (max
+    over joints and persons, m per frame) in the first and last `edge` steps of every clip, and in
+    the steps between."""
+    j = np.asarray(joints, np.float64)
+    if j.ndim != 5 or j.shape[2] < 2 * edge + 3:
+        raise ValueError(f"joints must be (N, P, T > {2 * edge + 2}, 25, 3), got {j.shape}")
+    steps = np.linalg.norm(np.diff(j, axis=2), axis=-1).max(axis=(1, 3))  # (N, T-1)
+    return np.concatenate([steps[:, :edge], steps[:, -edge:]], axis=1), steps[:, edge:-edge]
+
+
+def edge_step_ratio(joints, edge=3):
+    """95th percentile of the per-frame jumps at the clip ends / the same in the middles. Real
+    motion has no edge (about 1.0); a generator whose discriminator never judged the clip ends
+    jumps there, and the figure pops when the clip loops."""
+    ends, middle = edge_steps(joints, edge)
+    return float(np.percentile(ends, 95) / max(np.percentile(middle, 95), 1e-9))
+
+
+def edge_worst_ratio(joints, edge=3):
+    """The worst per-frame jump at the clip ends / the 95th percentile in the middles. A maximum:
+    it grows with the number of clips (real windows: 1.3-3 over 128 clips), so read it only
+    against real windows of the same count."""
+    ends, middle = edge_steps(joints, edge)
+    return float(ends.max() / max(np.percentile(middle, 95), 1e-9))

@@ -19,6 +19,7 @@ their length, roots re-centred), so the recognizer sees exactly what the generat
     python -m actformer.recognizer train --data DATASET.npz --out FILE.pt [--epochs N] [--width W]
 """
 import argparse
+import copy
 import csv
 import json
 import math
@@ -32,7 +33,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from actformer.skeleton import EDGES, NUM_JOINTS, fk
+from actformer.skeleton import EDGES, FOOT_JOINTS, NUM_JOINTS, fk
 
 # --------------------------------------------------------------------------------------------
 # Graph: NTU-25 with the spatial partition strategy
@@ -187,13 +188,40 @@ def recentre(joints):
     return joints
 
 
-def make_feeder(dataset, split, frames=60):
-    """The GAN's Feeder on `split` (labelled takes with >= frames frames), or None if it has none."""
+def ground(joints):
+    """Lowest foot of each window (all persons, all frames) at y = 0, numpy or torch
+    (N, P, T, 25, 3). The exported graph places every generated sample so; real windows (for
+    training the recognizer and for every evaluation) are placed the same way."""
+    if isinstance(joints, torch.Tensor):
+        floor = joints[..., FOOT_JOINTS, 1].amin(dim=(1, 2, 3))
+        return joints - torch.stack([torch.zeros_like(floor), floor, torch.zeros_like(floor)], -1)[:, None, None, None]
+    j = np.array(joints, np.float32)
+    j[..., 1] -= j[..., FOOT_JOINTS, 1].min(axis=(1, 2, 3))[:, None, None, None]
+    return j
+
+
+def make_feeder(dataset, split, frames=60, names=None):
+    """The GAN's Feeder on `split` (labelled takes with >= frames frames, optionally only those
+    named), or None if it has none."""
     from actformer.data.feeder import Feeder
     try:
-        return Feeder(dataset, split=split, frames=frames)
+        return Feeder(dataset, split=split, frames=frames, names=names)
     except ValueError:
         return None
+
+
+def validation_takes(dataset, fraction, frames=60, seed=0):
+    """Names of the training takes set aside to choose the recognizer's epoch: per class with at
+    least 3 usable training takes, round(fraction * n) of them (at least one), at random."""
+    rng = np.random.default_rng(seed)
+    usable = [t for t in dataset.takes if t.split == "train" and t.label >= 0 and t.frames >= frames]
+    out = []
+    for c in sorted({t.label for t in usable}):
+        names = sorted(t.name for t in usable if t.label == c)
+        if len(names) >= 3 and fraction > 0:
+            k = max(1, round(fraction * len(names)))
+            out += [names[i] for i in sorted(rng.choice(len(names), size=k, replace=False))]
+    return sorted(out)
 
 
 def feeder_to_joints(x, persons, lengths):
@@ -206,13 +234,14 @@ def feeder_to_joints(x, persons, lengths):
 
 def sample_windows(feeder, n, rng, takes=None):
     """`n` random crops drawn as the Feeder draws them (a take weighs by its number of start
-    frames), optionally only from the take indices `takes` -> joints (n, P, T, 25, 3), labels (n,)."""
+    frames), optionally only from the take indices `takes` -> grounded joints (n, P, T, 25, 3),
+    labels (n,)."""
     idx = np.arange(len(feeder.takes)) if takes is None else np.asarray(takes)
     k = rng.choice(idx, size=n, p=feeder.starts[idx] / feeder.starts[idx].sum())
     starts = (rng.random(n) * feeder.starts[k]).astype(np.int64)
     xs, ys = zip(*(feeder.crop(int(a), int(b)) for a, b in zip(k, starts)))
     joints = feeder_to_joints(np.stack(xs), feeder.persons, feeder.dataset.limb_lengths)
-    return joints.astype(np.float32), np.array(ys, np.int64)
+    return ground(joints), np.array(ys, np.int64)
 
 
 # --------------------------------------------------------------------------------------------
@@ -319,6 +348,9 @@ class TrainConfig:
     device: str = "auto"
     calibration_windows: int = 512  # training windows for the BatchNorm statistics (precise BN)
     aggregate: bool = True  # also train the per-person ("person") variant when persons > 1
+    # The epoch is chosen on validation takes carved from the training split (never on held-out
+    # takes): per class with >= 3 training takes, this fraction of them (at least one).
+    val_fraction: float = 0.15
     model: dict = field(default_factory=dict)  # RecognizerConfig overrides (width, stages, ...)
 
 
@@ -372,9 +404,16 @@ def _train_variant(mode, dataset, cfg, device, progress):
     milestones = sorted({max(1, round(f * cfg.epochs)) for f in cfg.milestones})
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones, gamma=0.1)
 
-    train, test = make_feeder(dataset, "train", cfg.frames), make_feeder(dataset, "test", cfg.frames)
-    if train is None:
+    val_names = set(validation_takes(dataset, cfg.val_fraction, cfg.frames, cfg.seed))
+    all_train = make_feeder(dataset, "train", cfg.frames)
+    if all_train is None:
         raise ValueError(f"dataset has no labelled training takes of >= {cfg.frames} frames")
+    train_names = {t.name for t in all_train.takes} - val_names
+    train = make_feeder(dataset, "train", cfg.frames, names=train_names)
+    val = make_feeder(dataset, "train", cfg.frames, names=val_names) if val_names else None
+    test = make_feeder(dataset, "test", cfg.frames)
+    val_x, val_y = (sample_windows(val, max(len(val), len(val.takes)), np.random.default_rng(cfg.seed + 2))
+                    if val is not None else (np.zeros((0,)), np.zeros(0, np.int64)))
     # a fixed test set: as many crops as the test split has non-overlapping windows
     test_x, test_y = (sample_windows(test, max(len(test), len(test.takes)), np.random.default_rng(cfg.seed + 1))
                       if test is not None else (np.zeros((0,)), np.zeros(0, np.int64)))
@@ -384,6 +423,7 @@ def _train_variant(mode, dataset, cfg, device, progress):
     epochs = cfg.epochs if model_cfg.num_classes > 1 else 0
     steps = math.ceil(len(train) / cfg.batch_size)
     history = []
+    best = None  # (val_acc, epoch, state): the epoch kept is the best on validation takes
     bar = tqdm(total=epochs * steps, desc=f"recognizer[{mode}]", disable=not progress, dynamic_ncols=True)
     for epoch in range(max(epochs, 1)):
         net.train()
@@ -391,7 +431,7 @@ def _train_variant(mode, dataset, cfg, device, progress):
         t0 = time.time()
         for xb, yb in (train.epoch(cfg.batch_size, rng) if epochs else []):
             xb, yb = xb.to(device), yb.to(device)
-            logits, _ = net(feeder_to_joints(xb, dataset.persons, lengths))
+            logits, _ = net(ground(feeder_to_joints(xb, dataset.persons, lengths)))
             loss = F.cross_entropy(logits, yb)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -404,15 +444,25 @@ def _train_variant(mode, dataset, cfg, device, progress):
         recalibrate_bn(net, calib, 256, device)
         row = {"variant": mode, "epoch": epoch + 1 if epochs else 0, "lr": opt.param_groups[0]["lr"],
                "train_loss": tot_loss / max(seen, 1), "train_acc": tot_correct / seen if seen else float("nan"),
+               "val_acc": _accuracy(net, val_x, val_y, 256, device),
                "test_acc": _accuracy(net, test_x, test_y, 256, device), "seconds": time.time() - t0}
         history.append(row)
+        score = row["val_acc"] if np.isfinite(row["val_acc"]) else -row["train_loss"]
+        if best is None or score >= best[0]:  # ties: the later epoch
+            best = (score, row["epoch"], copy.deepcopy(net.state_dict()))
         bar.set_postfix(loss=f"{row['train_loss']:.3f}", train=f"{row['train_acc']:.2f}",
-                        test=f"{row['test_acc']:.2f}")
+                        val=f"{row['val_acc']:.2f}")
         if epochs:
             sched.step()
     bar.close()
+    net.load_state_dict(best[2])
     net.eval()
-    return net, history
+    chosen = next(r for r in history if r["epoch"] == best[1])
+    selection = {"epoch": best[1], "val_acc": chosen["val_acc"], "test_acc": chosen["test_acc"],
+                 "rule": "best mean per-class recall on validation takes carved from the training split"
+                         if val is not None else "lowest training loss (no validation takes)",
+                 "train_takes": sorted(t.name for t in train.takes), "val_takes": sorted(val_names)}
+    return net, history, selection
 
 
 def train_recognizer(dataset, cfg=None, out=None, progress=True):
@@ -427,13 +477,16 @@ def train_recognizer(dataset, cfg=None, out=None, progress=True):
                       "training is skipped; its features are a random-init ST-GCN's (BatchNorm fitted "
                       "to the data) and accuracy is trivially 1")
     modes = ["concat"] + (["person"] if dataset.persons > 1 and cfg.aggregate else [])
-    nets, history = {}, []
+    nets, history, selection = {}, [], {}
     for mode in modes:
-        nets[mode], h = _train_variant(mode, dataset, cfg, device, progress)
+        nets[mode], h, selection[mode] = _train_variant(mode, dataset, cfg, device, progress)
         history += h
+    sel = selection["concat"]
+    # train_takes: what evaluate checks, so that a recognizer that saw held-out takes is refused
     meta = {"train": {**asdict(cfg), "device": device}, "history": history,
-            "final_test_acc": {m: next(r["test_acc"] for r in reversed(history) if r["variant"] == m)
-                               for m in modes}}
+            "train_takes": sel["train_takes"], "val_takes": sel["val_takes"],
+            "selected": {m: {k: v for k, v in s.items() if not k.endswith("_takes")} for m, s in selection.items()},
+            "final_test_acc": {m: s["test_acc"] for m, s in selection.items()}}
     rec = Recognizer(nets, dataset.sha256, dataset.class_names, cfg.frames, meta)
     if out is not None:
         out = Path(out)
@@ -461,8 +514,10 @@ def write_log(history, out):
         rows = [r for r in history if r["variant"] == mode]
         ep, color = [r["epoch"] for r in rows], f"C{i}"
         ax_acc.plot(ep, [r["train_acc"] for r in rows], color=color, label=f"{mode} train")
+        if "val_acc" in rows[0]:
+            ax_acc.plot(ep, [r["val_acc"] for r in rows], ":", color=color, label=f"{mode} validation (chooses the epoch)")
         ax_acc.plot(ep, [r["test_acc"] for r in rows], "--", color=color,
-                    label=f"{mode} test (per-class recall)")
+                    label=f"{mode} held-out test (per-class recall)")
         ax_loss.plot(ep, [r["train_loss"] for r in rows], color=color, label=f"{mode}")
     ax_acc.set(xlabel="epoch", ylabel="accuracy", ylim=(0, 1.02), title="ST-GCN recognizer accuracy")
     ax_loss.set(xlabel="epoch", ylabel="cross-entropy", title="training loss")
@@ -503,6 +558,8 @@ def main(argv=None):
     t.add_argument("--device", default="auto")
     t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction,
+                   help="training takes per class (>= 3 takes) set aside to choose the epoch")
     a = p.parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)
@@ -510,11 +567,12 @@ def main(argv=None):
     milestones = (tuple(int(e) / a.epochs for e in a.milestones.split(",")) if a.milestones
                   else TrainConfig.milestones)
     cfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, milestones=milestones,
-                      seed=a.seed, device=a.device,
+                      seed=a.seed, device=a.device, val_fraction=a.val_fraction,
                       aggregate=not a.no_aggregate, model={"width": a.width, "dropout": a.dropout})
     rec = train_recognizer(dataset, cfg, out=a.out)
-    for mode, acc in rec.meta["final_test_acc"].items():
-        print(f"{mode}: test accuracy (mean per-class recall) {acc:.3f}")
+    for mode, sel in rec.meta["selected"].items():
+        print(f"{mode}: epoch {sel['epoch']} chosen by {sel['rule']} (validation {sel['val_acc']:.3f}); "
+              f"held-out test accuracy (mean per-class recall) {sel['test_acc']:.3f}")
     stem = Path(a.out).with_suffix("")
     print(f"wrote {a.out}, {stem}.log.csv, {stem}.log.json, {stem}.curve.png")
 

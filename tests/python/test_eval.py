@@ -143,7 +143,7 @@ CLASS_LIMBS = [[5, 6, 7], [9, 10, 11], [13, 14, 17, 18]]  # left arm, right arm,
 CLASS_AXES = [0, 1, 2]
 
 
-def synth_motion(label, frames, rng, persons=1):
+def synth_motion(label, frames, rng, persons=1, amplitude=1.5):
     """Canonical (P, frames, 25, 3): a sinusoidal swing of the class's limbs, random phase/speed."""
     out = np.empty((persons, frames, NUM_JOINTS, 3), np.float32)
     t = np.arange(frames)[:, None]
@@ -151,7 +151,7 @@ def synth_motion(label, frames, rng, persons=1):
         u = np.broadcast_to(REST, (frames, NUM_JOINTS, 3)).copy()
         u += 0.05 * rng.standard_normal(u.shape)
         omega, phase = rng.uniform(0.15, 0.3), rng.uniform(0, 2 * np.pi)
-        u[:, CLASS_LIMBS[label], CLASS_AXES[label]] += 1.5 * np.sin(omega * t + phase)
+        u[:, CLASS_LIMBS[label], CLASS_AXES[label]] += amplitude * np.sin(omega * t + phase)
         u /= np.linalg.norm(u, axis=-1, keepdims=True)
         u[:, 0] = [p * 0.8, 1.0, 0.0]  # root: persons side by side
         u[:, 0] += 0.01 * rng.standard_normal((frames, 3))
@@ -270,7 +270,7 @@ def test_stale_recognizer_is_refused(rec1, data1):
 
 def test_evaluate_separates_good_and_broken_generators(rec1, data1):
     rec, _ = rec1
-    cfg = ev.EvalConfig(samples_per_class=12, repeats=3, batch_size=36, stat_windows=120)
+    cfg = ev.EvalConfig(samples_per_class=12, repeats=3, batch_size=36)
     good = ev.evaluate(FakeSampler(1, data1.limb_lengths), data1, rec, cfg, progress=False)
     bad = ev.evaluate(FakeSampler(1, data1.limb_lengths, broken=True), data1, rec, cfg, progress=False)
     assert good["generated"]["accuracy"]["mean"] >= 0.9
@@ -280,7 +280,12 @@ def test_evaluate_separates_good_and_broken_generators(rec1, data1):
     # the same process as the real data: FID near the real reference, a wrong class still scores
     # a similar FID (it is class-blind) but no accuracy
     assert good["generated"]["fid_train"]["mean"] < 3 * good["real"]["fid_train"]["mean"] + 1.0
+    assert good["generated"]["fid_heldout"]["mean"] < 3 * good["real"]["fid_heldout"]["mean"] + 1.0
     assert len(good["generated"]["fid_train"]["values"]) == 3
+    # a generator of the same process as the data has clip ends like its middle, as real data
+    assert good["generated"]["edge_step_ratio"]["mean"] < 1.3 and good["real"]["edge_step_ratio"]["mean"] < 1.3
+    # the real column is the same whatever the generator (it is never scored on generated motion)
+    assert good["real"] == bad["real"]
 
 
 def test_evaluate_cli_two_persons(data2, tmp_path, monkeypatch, capsys):
@@ -293,9 +298,9 @@ def test_evaluate_cli_two_persons(data2, tmp_path, monkeypatch, capsys):
     out, plot = tmp_path / "res.json", tmp_path / "res.png"
     ev.main(["--model", "fake.onnx", "--data", str(data2.path), "--recognizer", str(rec_path),
              "--out", str(out), "--plot", str(plot), "--samples-per-class", "6", "--repeats", "2",
-             "--batch-size", "18", "--stat-windows", "60"])
+             "--batch-size", "18"])
     table = capsys.readouterr().out
-    assert "FID agg. vs train" in table and "±" in table
+    assert "FID agg. vs training" in table and "held-out floor" in table and "[" in table
     res = json.loads(out.read_text())
     assert set(res["generated"]) == set(ev.METRICS)  # aggregate FID present for two persons
     assert all(np.isfinite(res["generated"][k]["mean"]) for k in ev.METRICS)
@@ -383,13 +388,13 @@ def test_transfer_features_are_per_person_max(rec1):
 
 def test_transfer_fid_separates_replay_from_frozen_pose(rec1, data2p1c):
     rec, _ = rec1
-    cfg = ev.EvalConfig(samples_per_class=40, repeats=2, batch_size=40, stat_windows=120)
+    cfg = ev.EvalConfig(samples_per_class=40, repeats=2, batch_size=40)
     kw = dict(progress=False, transfer=True, recognizer_dataset="synth-1p")
     good = ev.evaluate(ReplaySampler(data2p1c), data2p1c, rec, cfg, **kw)
     frozen = ev.evaluate(ReplaySampler(data2p1c, frozen=True), data2p1c, rec, cfg, **kw)
     g, f = good["generated"], frozen["generated"]
     assert g["fid_train"]["mean"] < 0.25 * f["fid_train"]["mean"]
-    assert g["fid_test"]["mean"] < 0.5 * f["fid_test"]["mean"]
+    assert g["fid_heldout"]["mean"] < 0.5 * f["fid_heldout"]["mean"]
     assert g["fid_train"]["mean"] < 3 * good["real"]["fid_train"]["mean"] + 1.0  # near the real floor
     assert g["accuracy"] is None and good["real"]["accuracy"] is None  # n/a, not a fake 1
     assert good["per_class_accuracy"] is None and "transfer" in good["accuracy_note"]
@@ -405,7 +410,7 @@ def test_transfer_cli_checks_the_recognizers_own_dataset(rec1, data1, data2p1c, 
     _, rec_path = rec1
     monkeypatch.setattr(ev, "_load_sampler", lambda p, use_ema=True: ReplaySampler(data2p1c))
     args = ["--model", "fake.onnx", "--data", str(data2p1c.path), "--recognizer", str(rec_path),
-            "--samples-per-class", "20", "--repeats", "2", "--batch-size", "20", "--stat-windows", "40"]
+            "--samples-per-class", "20", "--repeats", "2", "--batch-size", "20"]
     # without --transfer the recognizer is checked against the evaluated dataset: stale
     with pytest.raises(rz.StaleRecognizerError):
         ev.main(args)
@@ -416,7 +421,7 @@ def test_transfer_cli_checks_the_recognizers_own_dataset(rec1, data1, data2p1c, 
     ev.main(args + ["--transfer", str(data1.path), "--out", str(out), "--plot", str(plot)])
     table = capsys.readouterr().out
     acc_line = next(line for line in table.splitlines() if line.startswith("accuracy "))
-    assert acc_line.split()[1:] == ["n/a", "n/a"]
+    assert acc_line.split()[1:3] == ["n/a", "n/a"]
     assert "features: transfer: per-person synth-1p ST-GCN, max over persons" in table
     res = json.loads(out.read_text())
     assert res["generated"]["accuracy"] is None and res["real"]["accuracy"] is None
@@ -425,3 +430,130 @@ def test_transfer_cli_checks_the_recognizers_own_dataset(rec1, data1, data2p1c, 
     assert res["features"].startswith("transfer: per-person synth-1p")
     assert np.isfinite(res["generated"]["fid_train"]["mean"])
     assert plot.stat().st_size > 10_000
+
+
+# --------------------------------------------------------------------------------------------
+# the protocol's references: each test fails for one way of building them wrong (issue 12)
+
+
+def write_styled_dataset(path, heldout_classes=(0, 1, 2)):
+    """3 classes; the held-out takes are another style (a smaller swing) than the training takes,
+    as Bandai-Namco's held-out styles are; classes outside `heldout_classes` have no held-out takes."""
+    from actformer.data.dataset import Take, load_dataset, write_dataset
+    rng = np.random.default_rng(21)
+    takes = []
+    for c in range(3):
+        for i in range(8):
+            takes.append(Take(f"train_{c}_{i}", c, "train", synth_motion(c, 90, rng, amplitude=1.5)))
+        for i in range(4 if c in heldout_classes else 0):
+            takes.append(Take(f"test_{c}_{i}", c, "test", synth_motion(c, 90, rng, amplitude=0.5)))
+    meta = {"dataset": "synth-styled", "persons": 1, "fps": 30,
+            "classes": [{"index": c, "name": n, "label": n} for c, n in enumerate(["left", "right", "legs"])]}
+    write_dataset(path, takes, meta, [fk(t.motion, LENGTHS) for t in takes])
+    return load_dataset(path)
+
+
+class SplitReplay:
+    """'Generates' windows of one split's takes, per class (frozen classes hold their first frame)."""
+    frames, latent_size, persons = 60, 8, 1
+    class_names = ["left", "right", "legs"]
+
+    def __init__(self, dataset, split, frozen_classes=()):
+        self.feeder, self.frozen = rz.make_feeder(dataset, split, 60), set(frozen_classes)
+        self.lengths = dataset.limb_lengths
+
+    def __call__(self, class_id, noise):
+        rng = np.random.default_rng(int(abs(noise[:, 0, 0].sum()) * 1e6))
+        out = []
+        for c in class_id:
+            takes = np.flatnonzero(self.feeder.labels == c)
+            x, _ = rz.sample_windows(self.feeder, 1, rng, takes=takes)
+            out.append(np.repeat(x[:, :, :1], 60, axis=2) if int(c) in self.frozen else x)
+        return np.concatenate(out)
+
+
+@pytest.fixture(scope="module")
+def styled(tmp_path_factory):
+    data = write_styled_dataset(tmp_path_factory.mktemp("styled") / "styled.npz")
+    cfg = rz.TrainConfig(epochs=4, batch_size=16, milestones=(0.6, 0.9), model=TINY, device="cpu")
+    return data, rz.train_recognizer(data, cfg, progress=False)
+
+
+CFG = ev.EvalConfig(samples_per_class=16, repeats=3, batch_size=48)
+
+
+def test_held_out_floor_comes_from_held_out_takes(styled):
+    """A copy of the training takes is far from held-out takes of another style, and the floor
+    (held-out vs disjoint held-out takes) must show it: built from training windows, the floor
+    would be as large as the copy's FID and the ratio near 1."""
+    data, rec = styled
+    copy = ev.evaluate(SplitReplay(data, "train"), data, rec, CFG, progress=False)
+    oracle = ev.evaluate(SplitReplay(data, "test"), data, rec, CFG, progress=False)
+    assert copy["ratio"]["fid_heldout"]["mean"] > 3
+    assert oracle["ratio"]["fid_heldout"]["mean"] < 2.5
+    assert copy["copy_of_training"]["fid_heldout"]["mean"] > 3 * copy["real"]["fid_heldout"]["mean"]
+    # and the training floor from training takes: the copy sits on it
+    assert copy["ratio"]["fid_train"]["mean"] < 2.5
+
+
+def test_scores_cover_only_classes_with_held_out_takes(tmp_path):
+    """Class 2 has no held-out takes: a generator that fails only there scores like a good one on
+    the protocol (both columns cover the same classes), and the all-class row shows the failure."""
+    data = write_styled_dataset(tmp_path / "partial.npz", heldout_classes=(0, 1))
+    rec = rz.train_recognizer(data, rz.TrainConfig(epochs=4, batch_size=16, milestones=(0.6, 0.9), model=TINY,
+                                                   device="cpu"), progress=False)
+    good = ev.evaluate(SplitReplay(data, "train"), data, rec, CFG, progress=False)
+    bad2 = ev.evaluate(SplitReplay(data, "train", frozen_classes=(2,)), data, rec, CFG, progress=False)
+    bad0 = ev.evaluate(SplitReplay(data, "train", frozen_classes=(0,)), data, rec, CFG, progress=False)
+    p = good["protocol"]
+    assert p["class_names"] == ["left", "right"]
+    assert p["windows"]["generated"] == p["windows"]["real_probe"] == p["windows"]["reference"] == 2 * 16
+    assert good["per_class_accuracy"]["generated"][2] is None and good["per_class_accuracy"]["real"][2] is None
+    assert bad2["generated"]["fid_train"]["mean"] == pytest.approx(good["generated"]["fid_train"]["mean"], rel=0.5)
+    assert bad0["generated"]["fid_train"]["mean"] > 3 * good["generated"]["fid_train"]["mean"]
+    assert bad2["all_classes"]["generated"]["fid_train"]["mean"] > 2 * good["all_classes"]["generated"]["fid_train"]["mean"]
+    assert good["all_classes"]["class_names"] == ["left", "right", "legs"]
+
+
+def test_a_recognizer_that_saw_held_out_takes_is_refused(styled):
+    data, rec = styled
+    sel = rec.meta["selected"]["concat"]
+    assert not set(rec.meta["train_takes"]) & {t.name for t in data.takes if t.split == "test"}
+    assert rec.meta["val_takes"] and not set(rec.meta["val_takes"]) & set(rec.meta["train_takes"])
+    assert "validation" in sel["rule"] and 1 <= sel["epoch"] <= 4
+    cheat = rz.Recognizer(rec.nets, rec.dataset_sha256, rec.class_names, rec.frames,
+                          {**rec.meta, "train_takes": rec.meta["train_takes"] + ["test_1_2"]})
+    with pytest.raises(ValueError, match="held-out take"):
+        ev.evaluate(SplitReplay(data, "train"), data, cheat, CFG, progress=False)
+    unknown = rz.Recognizer(rec.nets, rec.dataset_sha256, rec.class_names, rec.frames,
+                            {k: v for k, v in rec.meta.items() if k != "train_takes"})
+    with pytest.raises(ValueError, match="does not list the takes"):
+        ev.evaluate(SplitReplay(data, "train"), data, unknown, CFG, progress=False)
+
+
+def test_covariance_is_unbiased():
+    mu, cov = metrics.gaussian_stats(np.array([[0.0, 1.0], [2.0, 1.0], [4.0, 4.0]]))
+    np.testing.assert_allclose(mu, [2.0, 2.0])
+    np.testing.assert_allclose(cov, [[4.0, 3.0], [3.0, 3.0]])  # sums of squares / (n - 1)
+
+
+def test_intervals_cover_the_choice_of_takes(styled, tmp_path):
+    """When held-out takes differ from each other, which of them are drawn moves FID: the
+    per-round spread must show it (a noise-only interval would not)."""
+    data, rec = styled
+    from actformer.data.dataset import Take, load_dataset, write_dataset
+    rng = np.random.default_rng(5)
+    takes = [t for t in data.takes if t.split == "train"]
+    for c in range(3):  # two held-out takes like the training style, two far from it
+        for i, amp in enumerate((1.5, 1.5, 0.2, 0.2)):
+            takes.append(Take(f"test_{c}_{i}", c, "test", synth_motion(c, 90, rng, amplitude=amp)))
+    meta = {"dataset": "synth-mixed", "persons": 1, "fps": 30, "classes": [{"index": c, "name": n, "label": n}
+                                                                           for c, n in enumerate(["left", "right", "legs"])]}
+    write_dataset(tmp_path / "mixed.npz", takes, meta, [fk(t.motion, LENGTHS) for t in takes])
+    mixed = load_dataset(tmp_path / "mixed.npz")
+    cheat = rz.Recognizer(rec.nets, mixed.sha256, rec.class_names, rec.frames, rec.meta)
+    res = ev.evaluate(SplitReplay(mixed, "train"), mixed, cheat, ev.EvalConfig(samples_per_class=16, repeats=8,
+                                                                               batch_size=48), progress=False)
+    v = np.array(res["generated"]["fid_heldout"]["values"])
+    assert v.max() > 2 * v.min()
+    assert res["generated"]["fid_heldout"]["hi"] - res["generated"]["fid_heldout"]["lo"] > 0.3 * v.mean()

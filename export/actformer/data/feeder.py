@@ -9,15 +9,18 @@ import torch
 
 
 class Feeder:
-    def __init__(self, dataset, split="train", frames=60, class_balanced=False, seed=0):
+    def __init__(self, dataset, split="train", frames=60, class_balanced=False, seed=0, names=None):
+        """names: keep only the takes of `split` with these names (a validation carve, a half)."""
         if isinstance(dataset, (str, bytes)) or hasattr(dataset, "__fspath__"):
             from .dataset import load_dataset
             dataset = load_dataset(dataset)
         self.dataset, self.split, self.frames = dataset, split, frames
         self.class_balanced = class_balanced
-        self.takes = [t for t in dataset.takes if t.split == split and t.label >= 0 and t.frames >= frames]
+        self.takes = [t for t in dataset.takes if t.split == split and t.label >= 0 and t.frames >= frames
+                      and (names is None or t.name in names)]
         if not self.takes:
-            raise ValueError(f"{dataset.name}: no '{split}' takes with a label and >= {frames} frames")
+            which = f"'{split}' takes" + (f" named {sorted(names)[:5]}..." if names is not None else "")
+            raise ValueError(f"{dataset.name}: no {which} with a label and >= {frames} frames")
         self.persons = dataset.persons
         self.num_classes = dataset.num_classes
         self.labels = np.array([t.label for t in self.takes], dtype=np.int64)
