@@ -1,6 +1,9 @@
 """Rewrite the README's results section from docs/results/<id>.json and public/models/<id>.json.
 
     .venv/bin/python scripts/results_table.py bandai-1p cmu-2p
+
+Every number stands beside the reference it must be read against, named for what it is
+(evaluation protocol v2: actformer/evaluate.py).
 """
 import json
 import re
@@ -8,33 +11,48 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ROWS = [("fid_train", "FID vs real train ↓"), ("fid_test", "FID vs real test ↓"), ("fid_agg_train", "aggregate FID vs train ↓"),
-        ("accuracy", "accuracy ↑"), ("diversity", "diversity →real"), ("multimodality", "multimodality →real"),
-        ("joint_speed", "joint speed, m/s →real"), ("root_speed", "root speed, m/s →real"),
-        ("root_jitter", "root jitter, m/s² →real"), ("partner_distance", "partner distance, m →real")]
+ROWS = [("fid_heldout", "FID vs held-out takes ↓"), ("fid_train", "FID vs training takes ↓"),
+        ("fid_agg_heldout", "aggregate FID vs held-out ↓"), ("accuracy", "accuracy ↑"),
+        ("diversity", "diversity →ref"), ("multimodality", "multimodality →ref"),
+        ("joint_speed", "joint speed, m/s →ref"), ("root_speed", "root speed, m/s →ref"),
+        ("root_jitter", "root jitter, m/s² →ref"), ("partner_distance", "partner distance, m →ref"),
+        ("edge_step_ratio", "clip-end jumps, p95 ends / middle →ref"),
+        ("edge_worst_ratio", "clip-end worst jump / middle p95 →ref")]
 
 
-def cell(entry):
+def cell(entry, digits=3):
     if not entry or entry.get("mean") is None:
         return "n/a"
-    return f"{entry['mean']:.3f} ± {entry['ci']:.3f}"
+    if "lo" in entry:
+        return f"{entry['mean']:.{digits}f} [{entry['lo']:.{digits}f}, {entry['hi']:.{digits}f}]"
+    return f"{entry['mean']:.{digits}f} ± {entry['ci']:.{digits}f}"
+
+
+def short_reference(name):
+    return name.split(":")[0]
 
 
 def section(model_id):
     res = json.loads((ROOT / "docs" / "results" / f"{model_id}.json").read_text())
     meta = json.loads((ROOT / "public" / "models" / f"{model_id}.json").read_text())
     tr = meta["training"]
-    p = res.get("protocol", {})
+    p = res["protocol"]
+    nets = tr.get("networks") or {}
+    net_text = ("the official code's networks" if nets.get("init") == "paper" else
+                "this project's first (legacy) networks: per-joint spectral norm in D, forward motion flow, "
+                "unpadded final conv (issue 11)")
     lines = [f"### `{model_id}` — {meta['title']}", "",
              f"{meta['persons']} person(s), {len(meta['classes'])} classes, {meta['frames']} frames at {meta['fps']} fps. "
              f"Trained {tr['steps']:,} generator steps ({tr['steps'] * 4:,} discriminator steps, batch 64) in "
-             f"{tr['wall_time_s'] / 3600:.1f} h on {tr['hardware']}; EMA weights: {tr['ema']}. "
+             f"{tr['wall_time_s'] / 3600:.1f} h on {tr['hardware']} with {net_text}; EMA weights: {tr['ema']}. "
              f"ONNX {meta['onnx']['bytes'] / 1e6:.1f} MB"
              + (f", fp16-weight variant {meta['onnx_fp16']['bytes'] / 1e6:.1f} MB (max {meta['onnx_fp16']['max_abs_diff_m'] * 1000:.2f} mm from fp32)" if "onnx_fp16" in meta else "")
-             + ".", "",
-             f"Features: {res.get('features', '')}. Protocol: {p.get('samples_per_class')} samples per class, "
-             f"{p.get('repeats')} repeats, 95% interval.", "",
-             ]
+             + ".", ""]
+    if tr.get("selected_by"):
+        lines += [f"Shipped step selected by: {tr['selected_by']}", ""]
+    lines += [f"Features: {res.get('features', '')}. Classes: {len(p['class_names'])} ({p['class_rule']}: "
+              f"{', '.join(p['class_names'])}); {p['samples_per_class']} windows per class in every set, "
+              f"{p['repeats']} rounds. Intervals: {p['interval']}.", ""]
     unfiltered_path = ROOT / "docs" / "results" / f"{model_id}-unfiltered.json"
     unf = json.loads(unfiltered_path.read_text()) if unfiltered_path.exists() else None
     post = meta.get("postprocess") or {}
@@ -42,17 +60,31 @@ def section(model_id):
     if sigma:
         jit = post.get("root_jitter_m_s2")
         lines += [f"Post-filter (beyond the paper): the root trajectory is low-passed inside the graph (Gaussian, "
-                  f"σ = {sigma:g} frames" + (f", fitted so that the root jitter matches the training data's: "
+                  f"σ = {sigma:g} frames" + (f", fitted on the training takes so that the root jitter matches theirs: "
                   f"{jit['unfiltered']:.1f} → {jit['filtered']:.1f} m/s², data {jit['data']:.1f}" if jit else "")
-                  + "). The middle column is the same weights without it, same protocol.", ""]
-    if unf:
-        lines += ["| metric | generated (shipped) | generated, no post-filter | real test data (reference) |", "|---|---|---|---|"]
-    else:
-        lines += ["| metric | generated | real test data (reference) |", "|---|---|---|"]
+                  + ")." + (" The 'no post-filter' column is the same weights without it, same protocol." if unf else ""), ""]
+    head = "| metric | generated (shipped) |" + (" generated, no post-filter |" if unf else "") + \
+           " reference | the reference is | generated / reference |"
+    lines += [head, "|" + "---|" * (5 + bool(unf))]
     for key, name in ROWS:
-        if key in res["generated"] or key in res["real"]:
-            mid = f" {cell(unf['generated'].get(key))} |" if unf else ""
-            lines.append(f"| {name} | {cell(res['generated'].get(key))} |{mid} {cell(res['real'].get(key))} |")
+        if key not in res["generated"]:
+            continue
+        ratio = res.get("ratio", {}).get(key)
+        mid = f" {cell(unf['generated'].get(key))} |" if unf else ""
+        lines.append(f"| {name} | {cell(res['generated'].get(key))} |{mid} {cell(res['real'].get(key))} | "
+                     f"{short_reference(res['reference_names'][key])} | {cell(ratio, 2) if ratio else ''} |")
+    copy = (res.get("copy_of_training") or {}).get("fid_heldout")
+    if copy:
+        lines.append(f"| FID vs held-out takes of a copy of the training takes |" + (" |" if unf else "") +
+                     f" | {cell(copy)} | what a generator that reproduced its training takes exactly would score "
+                     f"(the held-out styles' shift) | |")
+    a = res.get("all_classes")
+    if a:
+        g, t = a["generated"], a["training_takes"]
+        lines += ["", f"All {len(a['class_names'])} classes, generated vs all training takes (a separate row: some "
+                      f"classes have no held-out takes): FID {cell(g['fid_train'])}, accuracy {cell(g['accuracy'])}, "
+                      f"diversity {cell(g['diversity'])} (training takes {cell(t['diversity'])}), multimodality "
+                      f"{cell(g['multimodality'])} (training takes {cell(t['multimodality'])})."]
     if res.get("accuracy_note"):
         lines += ["", f"Accuracy: {res['accuracy_note']}"]
     lines += ["", f"![{model_id} samples per class](docs/images/{model_id}.png)", "",
@@ -65,8 +97,11 @@ def main(ids):
     text = readme.read_text()
     body = "<!-- results:start -->\n## Results (shipped models, measured on the exported ONNX)\n\n" + \
            "Recognizer: `recognizers/bandai-1p-w16.pt`, an ST-GCN narrowed to width 16 (64-d features) so it trains " \
-           "on this CPU (see `recognizers/README.md`); FIDs are therefore not comparable with the paper's. " \
-           "The real-data column is real test windows scored the same way: the reference to read every number against.\n\n" + \
+           "on this CPU, its epoch chosen on validation takes carved from the training split (see " \
+           "`recognizers/README.md`); FIDs are therefore not comparable with the paper's. Read each generated number " \
+           "against the reference in its row: for FID a *floor*, real takes scored against disjoint real takes " \
+           "(held-out vs held-out for the headline, training vs training), with the same classes, window counts, " \
+           "grounding and recognizer on both sides.\n\n" + \
            "\n".join(section(i) for i in ids) + "<!-- results:end -->"
     if "<!-- results:start -->" in text:
         text = re.sub(r"<!-- results:start -->.*<!-- results:end -->", lambda m: body, text, flags=re.S)

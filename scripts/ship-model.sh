@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Ship a trained model: compact snapshot, ONNX export, evaluation of the exported ONNX (what the
-# browser runs), re-export with the metrics embedded in its metadata, README picture.
-# Usage: [EXPORT_ARGS="--smooth-root auto"] [EVAL_ARGS="--repeats 10"] \
+# browser runs), the metrics and what selected the step written into its metadata, README picture.
+# Usage: [EXPORT_ARGS="--smooth-root auto"] [EVAL_ARGS="--repeats 10"] [SELECTION="why this step"] \
 #        scripts/ship-model.sh ID CONFIG TITLE RECOGNIZER [TRANSFER_DATASET]
 #   e.g. scripts/ship-model.sh bandai-1p bandai_1p "Bandai-Namco: 16 actions" recognizers/bandai-1p.pt
 set -euo pipefail
@@ -27,7 +27,8 @@ if [[ "${EXPORT_ARGS:-}" == *--smooth-root* ]]; then
 else
   rm -f docs/results/$id-unfiltered.json
 fi
-$py -m actformer.export --checkpoint "$ckpt" --out public/models/$id --title "$title" ${EXPORT_ARGS:-} --evaluation docs/results/$id.json
+$py -m actformer.export --update-metadata public/models/$id.json --evaluation docs/results/$id.json \
+  --selection "${SELECTION:-the last step of the run when it was shipped (no selection among steps)}"
 $py -m actformer.report --model public/models/$id.onnx --out docs/images/$id.png --gif docs/images/$id.gif
 cp "$run/loss.png" docs/images/$id-loss.png 2>/dev/null || true
 cp "$run/log.csv" docs/results/$id-train-log.csv 2>/dev/null || true

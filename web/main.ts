@@ -240,13 +240,21 @@ function describeModel(meta: ModelMeta) {
   const secs = (meta.frames / meta.fps).toFixed(1);
   const steps = meta.training?.steps;
   const train = steps ? ` · trained ${steps.toLocaleString()} steps` : steps === 0 ? ' · untrained' : '';
-  // the headline number, always beside the real-data reference it must be read against
-  const ev = meta.evaluation as { generated?: Record<string, { mean?: number } | null>; real?: Record<string, { mean?: number } | null> } | undefined;
-  const fid = ev?.generated?.fid_train?.mean, fidReal = ev?.real?.fid_train?.mean;
-  const score = typeof fid === 'number' ? ` · FID ${fid.toFixed(1)}${typeof fidReal === 'number' ? ` (real data ${fidReal.toFixed(1)})` : ''}` : '';
+  // the headline number, always beside the reference it must be read against: real held-out
+  // takes scored against disjoint real takes (protocol v2), never a set compared with itself
+  const ev = meta.evaluation as { generated?: Record<string, { mean?: number } | null>; real?: Record<string, { mean?: number } | null>; protocol?: { version?: number; class_names?: string[] } } | undefined;
+  const fid = ev?.generated?.fid_heldout?.mean, floor = ev?.real?.fid_heldout?.mean;
+  let score = '';
+  if (typeof fid === 'number' && typeof floor === 'number') {
+    const n = ev?.protocol?.class_names?.length;
+    score = ` · FID ${fid.toFixed(1)} vs held-out takes (real takes score ${floor.toFixed(1)} against each other: ${(fid / floor).toFixed(1)}× that floor${n ? `, ${n} classes` : ''})`;
+  }
   const sigma = meta.postprocess?.smooth_root_sigma_frames;
   const filter = sigma ? ` · root low-pass σ ${sigma} frames` : '';
   ui.modelInfo.textContent = `${persons} · ${meta.frames} frames (${secs} s at ${meta.fps} fps) · ${meta.classes.length} actions${train}${score}${filter}`;
+  ui.modelInfo.title = score
+    ? 'FID: distance between the motion features of generated and real clips, lower is better. Its yardstick is the held-out floor: real takes the model never saw, scored against other unseen real takes.'
+    : '';
   const d = meta.dataset ?? {};
   const licence = d.licence ?? d.license;
   ui.credit.textContent = `Motion data: ${d.name ?? 'unknown dataset'}${d.attribution ? ` — ${d.attribution}` : ''}${licence ? ` (licence: ${licence})` : ''}.`;

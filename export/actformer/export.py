@@ -180,9 +180,9 @@ def fit_root_smoothing(gen, limb_lengths, dataset, samples=500, seed=0, max_sigm
 
 
 def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=None, manifest=None, fp16=True,
-           use_ema=True, quiet=False, smooth_root=0.0, smooth_limbs=0.0):
+           use_ema=True, quiet=False, smooth_root=0.0, smooth_limbs=0.0, selection=None):
     from .train import load_checkpoint
-    from .config import from_checkpoint_dict
+    from .config import LEGACY_NETWORKS, from_checkpoint_dict
     log = (lambda *a: None) if quiet else (lambda *a: print("[export]", *a, file=sys.stderr))
     ckpt = load_checkpoint(checkpoint)
     cfg = from_checkpoint_dict(ckpt["config"], where=f"{checkpoint}: config")
@@ -246,7 +246,8 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
                     "licence": dmeta.get("licence", ""), "attribution": dmeta.get("attribution", "")},
         "training": {"steps": int(ckpt["step"]), "wall_time_s": round(float(ckpt.get("wall_time", 0.0)), 1),
                      "hardware": ckpt.get("hardware", ""), "ema": bool(use_ema and ckpt.get("G_ema") is not None),
-                     "config": cfg.name},
+                     "config": cfg.name, "networks": {k: getattr(m, k) for k in LEGACY_NETWORKS},
+                     **({"selected_by": selection} if selection else {})},
         "postprocess": {"smooth_root_sigma_frames": float(smooth_root), "smooth_limbs_sigma_frames": float(smooth_limbs),
                         "note": "Gaussian low-pass over time inside the graph, before forward kinematics; 0 = off (the paper's output)",
                         **({"root_jitter_m_s2": {k: round(v, 3) for k, v in fitted.items()},
@@ -277,10 +278,30 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
     return meta
 
 
+def update_metadata(meta_path, evaluation=None, selection=None):
+    """Rewrite only the metadata beside a shipped model: its evaluation and what selected the
+    shipped training step. The ONNX file, its hash and the golden fixtures stay as they are."""
+    meta_path = Path(meta_path)
+    if not meta_path.exists():
+        raise FileNotFoundError(f"model metadata {meta_path} does not exist")
+    meta = json.loads(meta_path.read_text())
+    if "onnx" not in meta or "training" not in meta:
+        raise ValueError(f"{meta_path} is not an actformer model metadata file (no 'onnx'/'training')")
+    if evaluation is not None:
+        meta["evaluation"] = evaluation
+    if selection is not None:
+        meta["training"]["selected_by"] = selection
+    _write_atomic(meta_path, _json_bytes(meta))
+    return meta
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--checkpoint", required=True, help="training checkpoint or snapshot (.pt)")
-    ap.add_argument("--out", required=True, help="output prefix, e.g. public/models/cmu-2p")
+    ap.add_argument("--checkpoint", help="training checkpoint or snapshot (.pt)")
+    ap.add_argument("--out", help="output prefix, e.g. public/models/cmu-2p")
+    ap.add_argument("--update-metadata", metavar="META_JSON",
+                    help="only rewrite this shipped model's metadata (--evaluation, --selection); no export")
+    ap.add_argument("--selection", help="what selected the shipped training step (recorded in the metadata)")
     ap.add_argument("--title")
     ap.add_argument("--evaluation", help="JSON written by actformer.evaluate, embedded in the metadata")
     ap.add_argument("--fixtures", help="folder for golden fixtures (default tests/fixtures)")
@@ -292,6 +313,16 @@ def main(argv=None):
                          "training data's); measure its effect with evaluate --smooth-root")
     ap.add_argument("--smooth-limbs", type=float, default=0.0, metavar="SIGMA", help="the same for the limb directions")
     args = ap.parse_args(argv)
+    if args.update_metadata:
+        evaluation = json.loads(Path(args.evaluation).read_text()) if args.evaluation else None
+        try:
+            update_metadata(args.update_metadata, evaluation, args.selection)
+        except (FileNotFoundError, ValueError) as e:
+            print(f"[export] error: {e}", file=sys.stderr)
+            return 2
+        return 0
+    if not args.checkpoint or not args.out:
+        ap.error("--checkpoint and --out are required (or --update-metadata META_JSON)")
     if args.smooth_root != "auto":
         try:
             args.smooth_root = float(args.smooth_root)
@@ -302,7 +333,7 @@ def main(argv=None):
         evaluation = json.loads(Path(args.evaluation).read_text())
     try:
         export(args.checkpoint, args.out, args.title, evaluation, args.fixtures, fp16=not args.no_fp16, use_ema=not args.no_ema,
-               smooth_root=args.smooth_root, smooth_limbs=args.smooth_limbs)
+               smooth_root=args.smooth_root, smooth_limbs=args.smooth_limbs, selection=args.selection)
     except (ExportError, FileNotFoundError, ValueError) as e:
         print(f"[export] error: {e}", file=sys.stderr)
         return 2

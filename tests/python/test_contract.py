@@ -103,6 +103,39 @@ def test_metadata_and_golden(exported):
     assert json.loads((tmp / "models" / "manifest.json").read_text())["models"] == ["tiny"]
 
 
+def test_metadata_update_rewrites_only_the_evaluation(exported, tmp_path):
+    tmp, meta = exported
+    path = tmp_path / "tiny.json"
+    path.write_text(json.dumps(meta))
+    new_eval = {"protocol": {"version": 2}, "generated": {"fid_heldout": {"mean": 3.0, "lo": 2.0, "hi": 4.0}}}
+    assert E.main(["--update-metadata", str(path), "--evaluation", str(_write(tmp_path / "e.json", new_eval)),
+                   "--selection", "the last step"]) == 0
+    after = json.loads(path.read_text())
+    assert after["evaluation"] == new_eval and after["training"]["selected_by"] == "the last step"
+    assert {k: v for k, v in after.items() if k not in ("evaluation", "training")} == \
+        {k: v for k, v in meta.items() if k not in ("evaluation", "training")}
+    assert after["training"]["networks"] == {"d_spectral_norm": "layer", "d_flow": "backward", "d_final_pad": 1,
+                                             "g_final_norm_sn": True, "init": "paper"}
+    assert E.main(["--update-metadata", str(tmp_path / "missing.json")]) == 2
+    assert E.main(["--update-metadata", str(_write(tmp_path / "other.json", {"a": 1}))]) == 2
+
+
+def _write(path, obj):
+    path.write_text(json.dumps(obj))
+    return path
+
+
+def test_shipped_snapshots_are_the_shipped_steps():
+    """Every shipped number can be recomputed from a clone: checkpoints/<id>.pt is the exact state
+    each shipped model was exported from."""
+    for meta_path in sorted(MODELS.glob("*.json")):
+        if meta_path.name == "manifest.json":
+            continue
+        meta = json.loads(meta_path.read_text())
+        snap = T.load_checkpoint(ROOT / "checkpoints" / f"{meta['id']}.pt")
+        assert snap["step"] == meta["training"]["steps"], meta["id"]
+
+
 def test_export_refuses_a_broken_checkpoint(tmp_path):
     (tmp_path / "bad.pt").write_bytes(b"\x80\x02garbage")
     assert E.main(["--checkpoint", str(tmp_path / "bad.pt"), "--out", str(tmp_path / "m" / "x")]) == 2
@@ -168,7 +201,11 @@ def test_export_fits_the_root_filter_to_the_training_data(exported, tmp_path):
     from actformer.data.dataset import load_dataset
     from actformer.train import load_checkpoint
     tmp, _ = exported
-    ckpt = load_checkpoint(tmp / "run" / "last.pt")
+    # a generator whose untrained roots shake by tens of m/s^2 (the legacy init's head; the paper
+    # init's untrained roots jump by thousands, beyond any filter), so that a fit exists
+    assert T.main(["--config", str(tmp / "c.yaml"), "--steps", "2", "--out", str(tmp_path / "run"), "--no-progress",
+                   "--networks", "legacy"]) == 0
+    ckpt = load_checkpoint(tmp_path / "run" / "last.pt")
     gen = E.inference_generator(ckpt)
     limbs = ckpt["dataset"]["limb_lengths"]
     swaying = load_dataset(make_dataset(tmp_path / "sway.npz", persons=2, num_classes=3, frames=120, root_sway=0.3))

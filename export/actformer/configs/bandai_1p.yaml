@@ -1,4 +1,5 @@
 # One person, the 16 Bandai-Namco dataset-1 contents (CC BY-NC 4.0).
+# Networks: the official code's (ModelConfig defaults); `train --networks legacy` for this project's first.
 name: bandai-1p
 data: datasets/bandai-1p.npz
 model: {persons: 1, frames: 60, num_classes: 16, latent_size: 120, embed_dim: 200, depth: 2}

@@ -1,4 +1,5 @@
 # Two persons, CMU interaction takes (salsa). Built from ../shared/data by actformer.data.
+# Networks: the official code's (ModelConfig defaults); `train --networks legacy` for this project's first.
 name: cmu-2p
 data: datasets/cmu-2p.npz
 model: {persons: 2, frames: 60, num_classes: 1, latent_size: 120, embed_dim: 200, depth: 2}
