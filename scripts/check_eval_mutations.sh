@@ -18,9 +18,8 @@ PY
   r=$(PYTHONPATH="$tree"/export timeout 600 .venv/bin/python -m pytest tests/python/test_eval.py -q -p no:cacheprovider 2>&1 | tail -1)
   echo "$name: $r"
 }
-run train-split evaluate.py 'held_x, _ = windows(feeders["test"], hx, S, rr)
-            probe, probe_labels = windows(feeders["test"], hy, S, rr)' 'held_x, _ = windows(feeders["test"], hx, S, rr)
-            probe, probe_labels = windows(feeders["train"], ty, S, rr)'
+run train-split-floor evaluate.py 'held_y, _ = windows(feeders["test"], hy, S, rr)' 'held_y, _ = windows(feeders["train"], ty, S, rr)'
+run train-split-real evaluate.py 'split = feeders["test"] if held_out else feeders["train"]' 'split = feeders["train"]'
 run generated-set evaluate.py '("real", real, e_probe, probe_labels, probe)' '("real", real, e_gen, gen_labels, gen)'
 run no-intersection evaluate.py 'for prefix, v in fids(e_gen, e_tx).items():' 'for prefix, v in fids(e_gen_all, e_tx).items():'
 run recognizer-unseen evaluate.py '        check_recognizer_unseen(recognizer, dataset)

@@ -19,7 +19,7 @@ Rows (generated | reference, each reference named for what it is):
   fid_heldout_copy                         training Y' vs held-out X: what a generator that
                 copied its training takes exactly would score on the headline (style shift)
   accuracy, diversity, multimodality, motion statistics
-                generated                | held-out Y windows
+                generated                | windows of all held-out takes (bootstrapped over takes)
   edge_step_ratio  over 8 clips per class: the 95th percentile of the largest joint jump per
                 frame in the first and last 3 steps / the same in the middles (real: ~1.0)
   edge_worst_ratio the worst such jump at the ends / the middles' 95th percentile (a maximum,
@@ -277,10 +277,15 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
         if held_out:
             hx, hy = split_takes(feeders["test"], classes, rr)
             held_x, _ = windows(feeders["test"], hx, S, rr)
-            probe, probe_labels = windows(feeders["test"], hy, S, rr)
-            e_hx, e_probe = emb(held_x), emb(probe)
-        else:  # no held-out takes for some classes: the training probe is the real column
-            probe, probe_labels, e_probe = train_y, np.repeat(classes, S), e_ty
+            held_y, _ = windows(feeders["test"], hy, S, rr)
+            e_hx, e_hy = emb(held_x), emb(held_y)
+        # the real column of the non-FID rows: all of the split's takes (bootstrapped), so that
+        # variety across takes counts as it does for generated samples (a half has one take a class)
+        split = feeders["test"] if held_out else feeders["train"]
+        everything = {c: rr.choice(np.flatnonzero(split.labels == c), size=int((split.labels == c).sum()), replace=True)
+                      for c in classes}
+        probe, probe_labels = windows(split, everything, S, rr)
+        e_probe = emb(probe)
 
         g, real, copy, ratio = {}, {}, {}, {}
         for prefix, v in fids(e_gen, e_tx).items():
@@ -290,7 +295,7 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
         if held_out:
             for prefix, v in fids(e_gen, e_hx).items():
                 g[f"fid_{prefix}heldout"] = v
-            for prefix, v in fids(e_probe, e_hx).items():
+            for prefix, v in fids(e_hy, e_hx).items():
                 real[f"fid_{prefix}heldout"] = v
             copy["fid_heldout"] = fids(e_ty, e_hx)[""]
         for k in g:
@@ -355,6 +360,7 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
                      "class_rule": ("classes with >= 2 held-out and >= 2 training takes" if held_out
                                     else "every class with training takes (no held-out floor)"),
                      "windows": {"generated": n_windows, "real_probe": n_windows, "reference": n_windows,
+                                 "real_other_rows": n_windows,
                                  "all_classes_generated": S * len(all_classes)},
                      "grounding": "lowest foot of each window at y = 0, generated and real alike",
                      "interval": "2.5-97.5 percentile of the per-round values; each round redraws the "

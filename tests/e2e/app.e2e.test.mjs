@@ -287,6 +287,14 @@ describe(`app on WASM (model ${MODEL})`, () => {
         await page.waitForFunction((m) => window.__actformer.last()?.modelId === m, id, { timeout: 60_000 });
         assert.equal((await appState(page)).error, null);
       }
+      // each model's FID stands beside the held-out floor from its metadata, never a self-comparison
+      for (const id of manifest.models) {
+        const ev = readMeta(id).evaluation;
+        if (!ev?.generated?.fid_heldout) continue;
+        await page.selectOption('#model', id);
+        const info = await page.textContent('#model-info');
+        assert.match(info, new RegExp(`FID ${ev.generated.fid_heldout.mean.toFixed(1)} vs held-out takes \\(real takes score ${ev.real.fid_heldout.mean.toFixed(1)} against each other`));
+      }
     } finally {
       await context.close();
     }
