@@ -42,14 +42,14 @@ def section(model_id):
                 "this project's first (legacy) networks: per-joint spectral norm in D, forward motion flow, "
                 "unpadded final conv (issue 11)")
     lines = [f"### `{model_id}` — {meta['title']}", "",
-             f"{meta['persons']} person(s), {len(meta['classes'])} classes, {meta['frames']} frames at {meta['fps']} fps. "
+             f"{meta['persons']} person{'s' if meta['persons'] > 1 else ''}, {len(meta['classes'])} class{'es' if len(meta['classes']) > 1 else ''}, {meta['frames']} frames at {meta['fps']} fps. "
              f"Trained {tr['steps']:,} generator steps ({tr['steps'] * 4:,} discriminator steps, batch 64) in "
              f"{tr['wall_time_s'] / 3600:.1f} h on {tr['hardware']} with {net_text}; EMA weights: {tr['ema']}. "
              f"ONNX {meta['onnx']['bytes'] / 1e6:.1f} MB"
              + (f", fp16-weight variant {meta['onnx_fp16']['bytes'] / 1e6:.1f} MB (max {meta['onnx_fp16']['max_abs_diff_m'] * 1000:.2f} mm from fp32)" if "onnx_fp16" in meta else "")
              + ".", ""]
     if tr.get("selected_by"):
-        lines += [f"Shipped step selected by: {tr['selected_by']}", ""]
+        lines += [f"Shipped step selected by: {tr['selected_by'].rstrip('.')}.", ""]
     lines += [f"Features: {res.get('features', '')}. Classes: {len(p['class_names'])} ({p['class_rule']}: "
               f"{', '.join(p['class_names'])}); {p['samples_per_class']} windows per class in every set, "
               f"{p['repeats']} rounds. Intervals: {p['interval']}.", ""]
@@ -62,7 +62,8 @@ def section(model_id):
         lines += [f"Post-filter (beyond the paper): the root trajectory is low-passed inside the graph (Gaussian, "
                   f"σ = {sigma:g} frames" + (f", fitted on the training takes so that the root jitter matches theirs: "
                   f"{jit['unfiltered']:.1f} → {jit['filtered']:.1f} m/s², data {jit['data']:.1f}" if jit else "")
-                  + ")." + (" The 'no post-filter' column is the same weights without it, same protocol." if unf else ""), ""]
+                  + ")." + (" The 'no post-filter' column is the same weights without it, same protocol." if unf else
+                            " Its effect on the same weights was measured under the earlier protocol (docs/status.md)."), ""]
     head = "| metric | generated (shipped) |" + (" generated, no post-filter |" if unf else "") + \
            " reference | the reference is | generated / reference |"
     lines += [head, "|" + "---|" * (5 + bool(unf))]
@@ -79,9 +80,9 @@ def section(model_id):
                      f" | {cell(copy)} | what a generator that reproduced its training takes exactly would score "
                      f"(the held-out styles' shift) | |")
     a = res.get("all_classes")
-    if a:
+    if a and len(a["class_names"]) > len(p["class_names"]):  # else the same classes as the table
         g, t = a["generated"], a["training_takes"]
-        lines += ["", f"All {len(a['class_names'])} classes, generated vs all training takes (a separate row: some "
+        lines += ["", f"All {len(a['class_names'])} class{'es' if len(a['class_names']) > 1 else ''}, generated vs all training takes (a separate row: some "
                       f"classes have no held-out takes): FID {cell(g['fid_train'])}, accuracy {cell(g['accuracy'])}, "
                       f"diversity {cell(g['diversity'])} (training takes {cell(t['diversity'])}), multimodality "
                       f"{cell(g['multimodality'])} (training takes {cell(t['multimodality'])})."]
