@@ -80,7 +80,7 @@ class Discriminator(nn.Module):
             paper_init_(self)
             nn.init.orthogonal_(raw_weight(self.class_embed))
             if sn:
-                self.class_embed.parametrizations.weight[0].reset(raw_weight(self.class_embed))
+                self.class_embed.parametrizations.weight[0].reset(raw_weight(self.class_embed), power_iterations=20)
 
     def motion_flow(self, x):
         """Frame differences of [..., T]: backward (x[t] - x[t-1], zero first frame, the paper's code)

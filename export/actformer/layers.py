@@ -23,11 +23,18 @@ class SpectralNorm(nn.Module):
         self.reset(weight)
 
     @torch.no_grad()
-    def reset(self, weight):
-        """Fresh singular-vector estimates for `weight` (after it is re-initialised)."""
+    def reset(self, weight, power_iterations=0):
+        """Fresh singular-vector estimates for `weight` (after it is re-initialised). With a random
+        u alone, sigma = u^T W v can be far below the true sigma until training has run a few
+        forwards (for a LayerNorm gain vector ~sqrt(dim) too small), and everything read in eval
+        mode before that (the EMA generator's first state) would be scaled up: `power_iterations`
+        refines u, v here."""
         mat = weight.detach().float().reshape(self.groups, self.u.shape[1], -1)
         u = F.normalize(torch.randn(self.u.shape, generator=torch.Generator().manual_seed(0)), dim=1, eps=self.eps)
         v = F.normalize(torch.bmm(mat.transpose(1, 2), u.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
+        for _ in range(power_iterations):
+            u = F.normalize(torch.bmm(mat, v.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
+            v = F.normalize(torch.bmm(mat.transpose(1, 2), u.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
         self.u.copy_(u)
         self.v.copy_(v)
 
@@ -77,7 +84,7 @@ def paper_init_(model: nn.Module):
         if m.bias is not None:
             m.bias.zero_()
         if parametrize.is_parametrized(m, "weight"):
-            m.parametrizations.weight[0].reset(raw_weight(m))
+            m.parametrizations.weight[0].reset(raw_weight(m), power_iterations=20)
     return model
 
 

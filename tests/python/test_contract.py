@@ -201,11 +201,7 @@ def test_export_fits_the_root_filter_to_the_training_data(exported, tmp_path):
     from actformer.data.dataset import load_dataset
     from actformer.train import load_checkpoint
     tmp, _ = exported
-    # a generator whose untrained roots shake by tens of m/s^2 (the legacy init's head; the paper
-    # init's untrained roots jump by thousands, beyond any filter), so that a fit exists
-    assert T.main(["--config", str(tmp / "c.yaml"), "--steps", "2", "--out", str(tmp_path / "run"), "--no-progress",
-                   "--networks", "legacy"]) == 0
-    ckpt = load_checkpoint(tmp_path / "run" / "last.pt")
+    ckpt = load_checkpoint(tmp / "run" / "last.pt")
     gen = E.inference_generator(ckpt)
     limbs = ckpt["dataset"]["limb_lengths"]
     swaying = load_dataset(make_dataset(tmp_path / "sway.npz", persons=2, num_classes=3, frames=120, root_sway=0.3))

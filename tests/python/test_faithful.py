@@ -132,6 +132,19 @@ def test_discriminator_matches_the_official_layout():
     assert torch.allclose(ours, ref, rtol=1e-4, atol=1e-6 * ref.abs().max().item()), (ours, ref)
 
 
+def test_ema_copy_of_a_fresh_generator_is_already_normalised():
+    """The EMA generator starts from the eval-mode effective weights of a generator that has not
+    run a training forward yet: its spectral norms must already be right there (a random u alone
+    left the final LayerNorm's gain ~sqrt(dim) too large, and an early EMA's roots at tens of m)."""
+    from actformer.train import effective_state
+    torch.manual_seed(0)
+    g = Generator(ModelConfig(persons=2, num_classes=3))
+    eff = effective_state(g)
+    assert eff["norm.weight"].norm().item() == pytest.approx(1.0, abs=1e-4)
+    w = eff["output_proj.weight"]
+    assert torch.linalg.matrix_norm(w, ord=2).item() == pytest.approx(1.0, abs=0.02)
+
+
 def test_generator_final_layernorm_gain_has_unit_norm():
     torch.manual_seed(0)
     g = Generator(ModelConfig(persons=2, num_classes=3)).train()
