@@ -494,6 +494,12 @@ def test_held_out_floor_comes_from_held_out_takes(styled):
     assert copy["copy_of_training"]["fid_heldout"]["mean"] > 3 * copy["real"]["fid_heldout"]["mean"]
     # and the training floor from training takes: the copy sits on it
     assert copy["ratio"]["fid_train"]["mean"] < 2.5
+    # the real column of the other rows is held-out motion too (a smaller swing than training's)
+    speed = {s: metrics.motion_statistics(rz.sample_windows(rz.make_feeder(data, s), 200, np.random.default_rng(1))[0], 30)
+             ["joint_speed"] for s in ("train", "test")}
+    assert speed["test"] < 0.92 * speed["train"]   # measured 1.05 against 1.22 m/s
+    real = copy["real"]["joint_speed"]["mean"]
+    assert abs(real - speed["test"]) < 0.3 * abs(real - speed["train"])
 
 
 def test_scores_cover_only_classes_with_held_out_takes(tmp_path):
