@@ -151,10 +151,15 @@ def from_checkpoint_dict(values, where="checkpoint: config"):
     return from_dict(values, where=where)
 
 
-def use_legacy_networks(cfg: Config):
-    """Switch cfg's networks to LEGACY_NETWORKS (before training starts: the weights differ)."""
+def legacy_networks(model: ModelConfig):
+    """Switch a model config's networks to LEGACY_NETWORKS (before training: the weights differ)."""
     for key, value in LEGACY_NETWORKS.items():
-        setattr(cfg.model, key, value)
+        setattr(model, key, value)
+    return model
+
+
+def use_legacy_networks(cfg: Config):
+    legacy_networks(cfg.model)
     return validate(cfg)
 
 

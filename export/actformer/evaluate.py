@@ -134,12 +134,13 @@ def generate(sampler, class_ids, rng, batch_size, bar=None):
 
 def protocol_classes(feeders, num_classes, rule):
     """Class ids the protocol scores: with >= 2 held-out and >= 2 training takes (two disjoint
-    halves each), or every class (`all`), which then has no held-out floor where takes are few."""
+    halves each), or (`all`) every class with >= 2 training takes, scored against training takes
+    only (the training floor needs two halves; the all-class row covers single-take classes)."""
     def counts(f):
         return np.bincount(f.labels, minlength=num_classes) if f is not None else np.zeros(num_classes, int)
     train, test = counts(feeders["train"]), counts(feeders["test"])
     if rule == "all":
-        return np.flatnonzero(train > 0)
+        return np.flatnonzero(train >= 2)
     if rule != "held-out":
         raise ValueError(f"classes must be held-out|all, got {rule!r}")
     keep = np.flatnonzero((train >= 2) & (test >= 2))
@@ -170,7 +171,7 @@ def windows(feeder, takes_by_class, per_class, rng):
         x, y = sample_windows(feeder, per_class, rng, takes=takes)
         xs.append(x)
         ys.append(y)
-    return ground(np.concatenate(xs)), np.concatenate(ys)
+    return np.concatenate(xs), np.concatenate(ys)  # sample_windows grounds each window
 
 
 def check_recognizer_unseen(recognizer, dataset):
@@ -358,7 +359,7 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
         "protocol": {**asdict(cfg), "version": PROTOCOL_VERSION, "frames": frames,
                      "class_ids": [int(c) for c in classes], "class_names": names,
                      "class_rule": ("classes with >= 2 held-out and >= 2 training takes" if held_out
-                                    else "every class with training takes (no held-out floor)"),
+                                    else "every class with >= 2 training takes (no held-out floor)"),
                      "windows": {"generated": n_windows, "real_probe": n_windows, "reference": n_windows,
                                  "real_other_rows": n_windows,
                                  "all_classes_generated": S * len(all_classes)},

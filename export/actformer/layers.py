@@ -31,12 +31,18 @@ class SpectralNorm(nn.Module):
         refines u, v here."""
         mat = weight.detach().float().reshape(self.groups, self.u.shape[1], -1)
         u = F.normalize(torch.randn(self.u.shape, generator=torch.Generator().manual_seed(0)), dim=1, eps=self.eps)
-        v = F.normalize(torch.bmm(mat.transpose(1, 2), u.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
         for _ in range(power_iterations):
-            u = F.normalize(torch.bmm(mat, v.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
-            v = F.normalize(torch.bmm(mat.transpose(1, 2), u.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
+            u, _ = self._power_step(mat, u)
         self.u.copy_(u)
-        self.v.copy_(v)
+        self.v.copy_(self._right(mat, u))
+
+    def _right(self, mat, u):
+        return F.normalize(torch.bmm(mat.transpose(1, 2), u.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
+
+    def _power_step(self, mat, u):
+        """One power iteration: v = W^T u / |.|, u = W v / |.| -> (u, v)."""
+        v = self._right(mat, u)
+        return F.normalize(torch.bmm(mat, v.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps), v
 
     def forward(self, weight):
         # fp32 always: under bf16 autocast the power iteration and sigma would lose too much
@@ -47,9 +53,7 @@ class SpectralNorm(nn.Module):
         mat = weight.reshape(self.groups, self.u.shape[1], -1)
         if self.training:
             with torch.no_grad():
-                wd = mat.detach().float()
-                v = F.normalize(torch.bmm(wd.transpose(1, 2), self.u.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
-                u = F.normalize(torch.bmm(wd, v.unsqueeze(2)).squeeze(2), dim=1, eps=self.eps)
+                u, v = self._power_step(mat.detach().float(), self.u)
                 self.u.copy_(u)
                 self.v.copy_(v)
         # clones: u, v change in place at the next forward, autograd must keep these

@@ -210,11 +210,11 @@ def make_feeder(dataset, split, frames=60, names=None):
         return None
 
 
-def validation_takes(dataset, fraction, frames=60, seed=0):
+def validation_takes(train_feeder, fraction, seed=0):
     """Names of the training takes set aside to choose the recognizer's epoch: per class with at
-    least 3 usable training takes, round(fraction * n) of them (at least one), at random."""
+    least 3 of the feeder's takes, round(fraction * n) of them (at least one), at random."""
     rng = np.random.default_rng(seed)
-    usable = [t for t in dataset.takes if t.split == "train" and t.label >= 0 and t.frames >= frames]
+    usable = train_feeder.takes
     out = []
     for c in sorted({t.label for t in usable}):
         names = sorted(t.name for t in usable if t.label == c)
@@ -404,10 +404,10 @@ def _train_variant(mode, dataset, cfg, device, progress):
     milestones = sorted({max(1, round(f * cfg.epochs)) for f in cfg.milestones})
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones, gamma=0.1)
 
-    val_names = set(validation_takes(dataset, cfg.val_fraction, cfg.frames, cfg.seed))
     all_train = make_feeder(dataset, "train", cfg.frames)
     if all_train is None:
         raise ValueError(f"dataset has no labelled training takes of >= {cfg.frames} frames")
+    val_names = set(validation_takes(all_train, cfg.val_fraction, cfg.seed))
     train_names = {t.name for t in all_train.takes} - val_names
     train = make_feeder(dataset, "train", cfg.frames, names=train_names)
     val = make_feeder(dataset, "train", cfg.frames, names=val_names) if val_names else None

@@ -414,8 +414,8 @@ def main(argv=None):
             setattr(cfg.train, key, value)
     if args.networks is not None:
         if resume_ckpt is not None:
-            stored = from_checkpoint_dict(resume_ckpt["config"]).model
-            if (args.networks == "legacy") != all(getattr(stored, k) == v for k, v in LEGACY_NETWORKS.items()):
+            # cfg came from the checkpoint; the command line changes only cfg.train
+            if (args.networks == "legacy") != all(getattr(cfg.model, k) == v for k, v in LEGACY_NETWORKS.items()):
                 raise ConfigError(f"--networks {args.networks}: the checkpoint being resumed was trained with other "
                                   f"networks; its weights cannot change architecture (start a fresh run)")
         elif args.networks == "legacy":

@@ -563,3 +563,14 @@ def test_intervals_cover_the_choice_of_takes(styled, tmp_path):
     v = np.array(res["generated"]["fid_heldout"]["values"])
     assert v.max() > 2 * v.min()
     assert res["generated"]["fid_heldout"]["hi"] - res["generated"]["fid_heldout"]["lo"] > 0.3 * v.mean()
+
+
+def test_all_classes_rule_keeps_classes_that_have_two_halves():
+    """--classes all scores every class whose training takes split into two halves (a class with
+    one training take has no training floor; the all-class row still covers it)."""
+    class F:
+        def __init__(self, labels):
+            self.labels = np.array(labels)
+    feeders = {"train": F([0, 0, 1, 2, 2, 2]), "test": F([0, 0, 2])}
+    assert ev.protocol_classes(feeders, 3, "all").tolist() == [0, 2]
+    assert ev.protocol_classes(feeders, 3, "held-out").tolist() == [0]

@@ -9,17 +9,12 @@ import torch
 import torch.nn.functional as F
 
 from actformer.config import LEGACY_NETWORKS, ConfigError, ModelConfig, from_checkpoint_dict, load_config, to_dict
+from actformer.config import legacy_networks as legacy
 from actformer.discriminator import Discriminator
 from actformer.generator import Generator
 from actformer.layers import SpectralNorm, raw_weight
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def legacy(cfg: ModelConfig):
-    for key, value in LEGACY_NETWORKS.items():
-        setattr(cfg, key, value)
-    return cfg
 
 
 @torch.no_grad()
