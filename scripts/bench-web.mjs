@@ -196,7 +196,7 @@ async function browserBench(flops) {
     console.log('dist/ missing: building…');
     execFileSync('npx', ['vite', 'build', '--logLevel', 'warn'], { cwd: ROOT, stdio: 'inherit' });
   }
-  const { launchBrowser, startPreview } = await import('../tests/e2e/lib.mjs');
+  const { launchBrowser, newAppContext, startPreview } = await import('../tests/e2e/lib.mjs');
   const server = await startPreview();
   const results = [];
   try {
@@ -205,7 +205,7 @@ async function browserBench(flops) {
     const loads = [];
     try {
       for (let i = 0; i < LOADS; i++) {
-        const ctx = await plain.newContext({ viewport: { width: 1280, height: 800 } });
+        const ctx = await newAppContext(plain, { viewport: { width: 1280, height: 800 } });
         const page = await ctx.newPage();
         await page.goto(`${server.url}?model=${MODEL}&seed=${i + 1}`);
         await page.waitForFunction(() => window.__actformer?.firstMotionMs() != null, null, { timeout: 120_000 });
@@ -221,7 +221,7 @@ async function browserBench(flops) {
 
     const gpu = await launchBrowser({ webgpu: true });
     try {
-      const ctx = await gpu.newContext({ viewport: { width: 960, height: 600 } });
+      const ctx = await newAppContext(gpu, { viewport: { width: 960, height: 600 } });
       const page = await ctx.newPage();
       await page.goto(`${server.url}?model=${MODEL}&seed=1&backend=webgpu&fp16=0`);
       await page.waitForFunction(() => window.__actformer?.isReady || window.__actformer?.state().error, null, { timeout: 300_000 });

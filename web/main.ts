@@ -3,19 +3,19 @@
  * error handling. The library lives in src/; this file only wires it to the page.
  */
 import {
+  AppController, Catalogue, describeModel, exportContext, initialState, layoutChanged, type CatalogueEntry,
+} from '../src/app';
+import {
   exportBaseName, downloadBlob, motionToBvh, motionToGlb, motionToJson, motionToNpy, type ExportContext,
 } from '../src/exporters';
 import {
-  ActFormerModel, errorText, formatBytes, loadManifest, loadMeta, ModelLoadError,
-  type Backend, type BackendChoice, type BackendEvent, type GenerateResult, type ModelMeta, type Progress,
+  ActFormerModel, errorText, formatBytes, loadManifest, loadMeta,
+  type Backend, type BackendChoice, type GenerateResult, type ModelMeta, type Progress,
 } from '../src/model';
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
 import { MotionRenderer, PERSON_COLOURS, webglAvailable, WebGLUnavailableError } from '../src/renderer';
-import {
-  readParams, resolveAction, resolveBackend, resolveModel, resolveSeed, resolveVariations, writeParams,
-  type AppState,
-} from '../src/state';
+import { readParams, resolveBackend, writeParams, type AppState } from '../src/state';
 import { getOrt, numThreads, probeWebGPU, warmUp } from './ort';
 
 const MODELS_URL = new URL('./models/', document.baseURI).href;
@@ -71,23 +71,10 @@ const ui = {
 };
 
 // ---- State ---------------------------------------------------------------------------------
-interface ModelEntry { id: string; meta?: ModelMeta; error?: string }
-
-const models = new Map<string, ModelEntry>();
-let manifestIds: string[] = [];
-const state: AppState = { model: '', action: 0, seed: 0, variations: 1, backend: 'auto', fp16: true };
-let model: ActFormerModel | null = null;
-let loadingId: string | null = null;
-/** The fp16 preference the current model was loaded with (it may have fallen back to fp32). */
-let loadedWithFp16 = true;
-let loadAbort: AbortController | null = null;
-let last: GenerateResult | null = null;
+const catalogue = new Catalogue();
 let selectedSample = 0;
 let renderer: MotionRenderer | null = null;
 const player = new Player();
-let generation = 0;
-let pending = false;
-let running: Promise<void> | null = null;
 let firstMotionAt: number | null = null;
 const events: { t: number; kind: string; text: string }[] = [];
 
@@ -95,6 +82,23 @@ function log(kind: string, text: string) {
   events.push({ t: Math.round(performance.now() - t0), kind, text });
   if (events.length > 200) events.shift();
 }
+
+const app = new AppController(catalogue, (req) => ActFormerModel.load({
+  baseUrl: MODELS_URL, getOrt, numThreads: numThreads(), ...req,
+}), {
+  busy: (busy) => setBusy(busy),
+  progress: (p, file) => showProgress(p, file),
+  model: () => updateStatus(),
+  result: (r, previous) => showResult(r, previous),
+  error: (message, retry) => {
+    showError(message);
+    if (message && retry) ui.retry.onclick = retry;
+  },
+  notice: (text, level) => notify(text, level),
+  backend: () => updateStatus(),
+  log,
+});
+const state = app.state;
 
 // ---- Notices, loading, errors ---------------------------------------------------------------
 function notify(text: string, level: 'warn' | 'info' | 'error' = 'warn', timeoutMs = level === 'info' ? 6000 : 0) {
@@ -137,6 +141,7 @@ function showError(message: string | null) {
 
 // ---- Status line --------------------------------------------------------------------------
 function updateStatus() {
+  const { model, last } = app;
   const b = model?.backend;
   ui.statusBackend.textContent = b ? (b === 'webgpu' ? 'WebGPU' : 'WASM') : '—';
   ui.statusBackend.className = `chip ${b ?? ''}`;
@@ -179,6 +184,7 @@ function startRenderLoop() {
   r.renderer.setAnimationLoop((now: number) => {
     const dt = (now - prev) / 1000;
     prev = now;
+    const last = app.last;
     if (last) {
       const before = player.frame;
       r.setFrame(player.tick(dt));
@@ -204,29 +210,31 @@ function showNoWebgl(text: string) {
 
 // ---- Models ---------------------------------------------------------------------------------
 async function loadCatalogue(): Promise<void> {
+  let ids: string[];
   try {
-    manifestIds = (await loadManifest(MODELS_URL)).models;
+    ids = (await loadManifest(MODELS_URL)).models;
   } catch (e) {
     showError(`The model list could not be loaded: ${errorText(e)}`);
     ui.retry.onclick = () => location.reload();
     throw e;
   }
-  await Promise.all(manifestIds.map(async (id) => {
-    const entry: ModelEntry = { id };
-    models.set(id, entry);
+  catalogue.ids.push(...ids);
+  await Promise.all(ids.map(async (id) => {
+    const entry: CatalogueEntry = { id };
+    catalogue.entries.set(id, entry);
     try {
       entry.meta = await loadMeta(MODELS_URL, id);
     } catch (e) {
       entry.error = errorText(e);
     }
   }));
-  ui.model.replaceChildren(...manifestIds.map((id) => {
-    const m = models.get(id)!;
+  ui.model.replaceChildren(...ids.map((id) => {
+    const m = catalogue.entries.get(id)!;
     const o = new Option(m.meta ? `${m.meta.title}` : `${id} (unavailable)`, id);
     if (m.meta) o.title = `${m.meta.persons} person${m.meta.persons > 1 ? 's' : ''}, ${m.meta.classes.length} actions`;
     return o;
   }));
-  ui.model.disabled = manifestIds.length === 0;
+  ui.model.disabled = ids.length === 0;
 }
 
 function fillActions(meta: ModelMeta) {
@@ -235,29 +243,11 @@ function fillActions(meta: ModelMeta) {
   ui.action.value = String(state.action);
 }
 
-function describeModel(meta: ModelMeta) {
-  const persons = `${meta.persons} person${meta.persons > 1 ? 's' : ''}`;
-  const secs = (meta.frames / meta.fps).toFixed(1);
-  const steps = meta.training?.steps;
-  const train = steps ? ` · trained ${steps.toLocaleString()} steps` : steps === 0 ? ' · untrained' : '';
-  // the headline number, always beside the reference it must be read against: real held-out
-  // takes scored against disjoint real takes (protocol v2), never a set compared with itself
-  const ev = meta.evaluation as { generated?: Record<string, { mean?: number } | null>; real?: Record<string, { mean?: number } | null>; protocol?: { version?: number; class_names?: string[] } } | undefined;
-  const fid = ev?.generated?.fid_heldout?.mean, floor = ev?.real?.fid_heldout?.mean;
-  let score = '';
-  if (typeof fid === 'number' && typeof floor === 'number') {
-    const n = ev?.protocol?.class_names?.length;
-    score = ` · FID ${fid.toFixed(1)} vs held-out takes (real takes score ${floor.toFixed(1)} against each other: ${(fid / floor).toFixed(1)}× that floor${n ? `, ${n} classes` : ''})`;
-  }
-  const sigma = meta.postprocess?.smooth_root_sigma_frames;
-  const filter = sigma ? ` · root low-pass σ ${sigma} frames` : '';
-  ui.modelInfo.textContent = `${persons} · ${meta.frames} frames (${secs} s at ${meta.fps} fps) · ${meta.classes.length} actions${train}${score}${filter}`;
-  ui.modelInfo.title = score
-    ? 'FID: distance between the motion features of generated and real clips, lower is better. Its yardstick is the held-out floor: real takes the model never saw, scored against other unseen real takes.'
-    : '';
-  const d = meta.dataset ?? {};
-  const licence = d.licence ?? d.license;
-  ui.credit.textContent = `Motion data: ${d.name ?? 'unknown dataset'}${d.attribution ? ` — ${d.attribution}` : ''}${licence ? ` (licence: ${licence})` : ''}.`;
+function showModelInfo(meta: ModelMeta) {
+  const text = describeModel(meta);
+  ui.modelInfo.textContent = text.info;
+  ui.modelInfo.title = text.infoTitle;
+  ui.credit.textContent = text.credit;
   ui.fp16Row.hidden = !meta.onnx_fp16;
   if (meta.onnx_fp16) {
     const diff = meta.onnx_fp16.max_abs_diff_m;
@@ -265,70 +255,22 @@ function describeModel(meta: ModelMeta) {
   }
 }
 
+/** Show the model's controls and words at once, then load it (the controller cancels older loads). */
 async function selectModel(id: string): Promise<boolean> {
-  const entry = models.get(id);
-  state.model = id;
   ui.model.value = id;
-  if (!entry?.meta) {
-    showError(`Model “${id}” cannot be used: ${entry?.error ?? 'its metadata is missing'}.`);
-    ui.retry.onclick = () => void retryCatalogueEntry(id);
-    return false;
+  const meta = catalogue.meta(id);
+  if (meta) {
+    if (state.action >= meta.classes.length) state.action = 0;
+    fillActions(meta);
+    showModelInfo(meta);
   }
-  const meta = entry.meta;
-  if (state.action >= meta.classes.length) state.action = 0;
-  fillActions(meta);
-  describeModel(meta);
-  if (model?.id === id && loadedWithFp16 === state.fp16) return true;
-  loadAbort?.abort();
-  const abort = new AbortController();
-  loadAbort = abort;
-  loadingId = id;
-  showError(null);
-  setBusy(true);
-  const old = model;
-  model = null;
-  updateStatus();
-  let lastPhase = '';
-  let fileLabel = useFp16(meta) ? meta.onnx_fp16!.file : meta.onnx.file;
-  try {
-    const loaded = await ActFormerModel.load({
-      baseUrl: MODELS_URL, id, meta, backend: state.backend, allowFp16: state.fp16, signal: abort.signal,
-      getOrt, numThreads: numThreads(),
-      onProgress: (p) => {
-        if (loadAbort !== abort) return;
-        if (p.phase !== lastPhase) log('load-phase', `${id}: ${p.phase}`); // a timeline in hook.events
-        lastPhase = p.phase;
-        showProgress(p, fileLabel);
-      },
-      onBackendChange: (e) => onBackendChange(e),
-      onNotice: (text) => { notify(text, 'warn'); fileLabel = meta.onnx.file; },
-    });
-    if (loadAbort !== abort) { void loaded.dispose(); return false; }
-    void old?.dispose();
-    model = loaded;
-    loadedWithFp16 = state.fp16;
-    log('model', `${id} loaded (${formatBytes(loaded.sizeBytes)}, ${loaded.backend})`);
-    return true;
-  } catch (e) {
-    if (loadAbort !== abort) return false;
-    void old?.dispose();
-    const msg = e instanceof ModelLoadError ? e.message : `Loading failed: ${errorText(e)}`;
-    log('load-error', msg);
-    showError(msg);
-    ui.retry.onclick = () => void retryModel();
-    return false;
-  } finally {
-    if (loadAbort === abort) {
-      loadingId = null;
-      showProgress(null);
-      setBusy(false);
-      updateStatus();
-    }
-  }
+  const ok = await app.selectModel(id);
+  if (!meta) ui.retry.onclick = () => void retryCatalogueEntry(id);
+  return ok;
 }
 
 async function retryCatalogueEntry(id: string) {
-  const entry = models.get(id)!;
+  const entry = catalogue.entries.get(id)!;
   try {
     entry.meta = await loadMeta(MODELS_URL, id);
     entry.error = undefined;
@@ -343,71 +285,38 @@ async function retryCatalogueEntry(id: string) {
 
 async function retryModel() {
   showError(null);
-  if (await selectModel(state.model)) await generate();
-}
-
-function useFp16(meta: ModelMeta): boolean {
-  return state.fp16 && !!meta.onnx_fp16;
-}
-
-function onBackendChange(e: BackendEvent) {
-  log('backend', `${e.from ?? '-'} → ${e.to} (${e.cause}): ${e.reason}`);
-  if (e.cause === 'fallback') notify(`Switched to WebAssembly: ${e.reason}.`, 'warn');
-  else if (e.cause === 'initial' && e.to === 'wasm' && state.backend === 'webgpu') notify(`${e.reason}.`, 'warn');
-  updateStatus();
+  if (await selectModel(state.model)) await app.generate();
 }
 
 function setBusy(busy: boolean) {
-  ui.generate.disabled = busy || !models.get(state.model)?.meta;
+  ui.generate.disabled = busy || !catalogue.meta(state.model);
   ui.generate.textContent = busy ? 'Working…' : 'Generate';
 }
 
 // ---- Generation ---------------------------------------------------------------------------
-/** Generate with the current state; coalesces requests made while a run is in flight. */
-async function generate(): Promise<void> {
-  if (running) { pending = true; return running; }
-  running = (async () => {
-    do {
-      pending = false;
-      await generateOnce();
-    } while (pending);
-  })().finally(() => { running = null; });
-  return running;
+function generate(): Promise<void> {
+  return app.generate();
 }
 
-async function generateOnce(): Promise<void> {
-  if (!model || loadingId) return;
-  const meta = model.meta;
-  const my = ++generation;
-  setBusy(true);
-  try {
-    const batch = state.variations;
-    const r = await model.generate(state.action, state.seed, batch);
-    if (my !== generation) return;
-    const layoutChanged = !last || last.motion.batch !== r.motion.batch || last.motion.persons !== r.motion.persons;
-    const keep = !!last && player.frames === r.motion.frames;
-    last = r;
-    selectedSample = Math.min(selectedSample, batch - 1);
-    if (layoutChanged) selectedSample = 0;
-    player.setClip(r.motion.frames, r.motion.fps, keep);
-    ui.scrub.max = String(r.motion.frames - 1);
-    renderer?.setMotion(r.motion, model.skeleton, {
-      labels: batch > 1 ? r.motion.seeds.map((s) => `seed ${s}`) : [],
-      frame: layoutChanged,
-    });
-    renderer?.setHighlight(batch > 1 ? selectedSample : -1);
-    renderer?.setFrame(player.position);
-    log('generate', `${meta.id} class ${state.action} seed ${state.seed} ×${batch}: ${r.runMs.toFixed(1)} ms on ${r.backend}`);
-    writeUrl();
-    updateDownloads();
-    syncPlaybar();
-  } catch (e) {
-    log('generate-error', errorText(e));
-    notify(`Generation failed: ${errorText(e)}`, 'error');
-  } finally {
-    setBusy(false);
-    updateStatus();
-  }
+/** A new motion: keep the playback position when the clip length allows, redraw, update URL and downloads. */
+function showResult(r: GenerateResult, previous: GenerateResult | null) {
+  const model = app.model!;
+  const relaid = layoutChanged(previous, r);
+  const keep = !!previous && player.frames === r.motion.frames;
+  const batch = r.motion.batch;
+  selectedSample = relaid ? 0 : Math.min(selectedSample, batch - 1);
+  player.setClip(r.motion.frames, r.motion.fps, keep);
+  ui.scrub.max = String(r.motion.frames - 1);
+  renderer?.setMotion(r.motion, model.skeleton, {
+    labels: batch > 1 ? r.motion.seeds.map((s) => `seed ${s}`) : [],
+    frame: relaid,
+  });
+  renderer?.setHighlight(batch > 1 ? selectedSample : -1);
+  renderer?.setFrame(player.position);
+  writeUrl();
+  updateDownloads();
+  syncPlaybar();
+  updateStatus();
 }
 
 function onStateChange() {
@@ -417,27 +326,21 @@ function onStateChange() {
 
 // ---- URL ------------------------------------------------------------------------------------
 function writeUrl() {
-  const meta = models.get(state.model)?.meta;
+  const meta = catalogue.meta(state.model);
   if (!meta) return;
   const q = writeParams(state, meta.classes);
   if (q !== location.search) history.replaceState(null, '', q + location.hash);
 }
 
 // ---- Downloads ------------------------------------------------------------------------------
-function exportContext(): ExportContext | null {
-  if (!model) return null;
-  const meta = model.meta;
-  const c = meta.classes[last?.motion.classId ?? state.action];
-  return {
-    modelId: meta.id, modelTitle: meta.title, className: c?.name, classLabel: c?.label,
-    skeleton: model.skeleton, limbLengths: meta.limb_lengths,
-    attribution: meta.dataset ? [meta.dataset.name, meta.dataset.attribution, meta.dataset.licence ?? meta.dataset.license].filter(Boolean).join(' — ') : undefined,
-  };
+function currentExportContext(): ExportContext | null {
+  const { model, last } = app;
+  return model ? exportContext(model, last?.motion.classId ?? state.action) : null;
 }
 
 function updateDownloads() {
-  const m = last?.motion;
-  const enabled = !!m && !!model;
+  const m = app.last?.motion;
+  const enabled = !!m && !!app.model;
   ui.downloads.querySelectorAll('button').forEach((b) => { b.disabled = !enabled; });
   ui.downloadSample.textContent = m && m.batch > 1 ? `(seed ${m.seeds[selectedSample]})` : '';
   const persons = m?.persons ?? 0;
@@ -459,8 +362,8 @@ function updateDownloads() {
 }
 
 async function download(kind: string, person = 0) {
-  const ctx = exportContext();
-  const m = last?.motion;
+  const ctx = currentExportContext();
+  const m = app.last?.motion;
   if (!ctx || !m) return;
   const s = Math.min(selectedSample, m.batch - 1);
   const base = exportBaseName(ctx, m, s);
@@ -539,10 +442,11 @@ function bindUi() {
   ui.backend.addEventListener('change', async () => {
     state.backend = ui.backend.value as BackendChoice;
     writeUrl();
+    const model = app.model;
     if (!model) return;
     setBusy(true);
     try {
-      const b = await model.setBackend(state.backend);
+      const b = await app.setBackend(state.backend);
       if (state.backend !== 'auto' && b !== state.backend) notify(`${state.backend === 'webgpu' ? 'WebGPU' : 'WASM'} is not available here: ${model.backendReason}.`);
       await generate();
     } catch (e) {
@@ -566,16 +470,16 @@ function bindUi() {
   });
   ui.labels.addEventListener('click', (e) => {
     const el = (e.target as HTMLElement).closest<HTMLElement>('.figure-label');
-    if (!el || !last) return;
+    if (!el || !app.last) return;
     selectedSample = Number(el.dataset.sample);
     renderer?.setHighlight(selectedSample);
     updateDownloads();
   });
   ui.labels.addEventListener('dblclick', (e) => {
     const el = (e.target as HTMLElement).closest<HTMLElement>('.figure-label');
-    if (!el || !last) return;
+    if (!el || !app.last) return;
     // Double-click: make that variation the single sample.
-    const s = last.motion.seeds[Number(el.dataset.sample)];
+    const s = app.last.motion.seeds[Number(el.dataset.sample)];
     state.variations = 1;
     ui.variations.value = '1';
     setSeed(s);
@@ -638,8 +542,10 @@ function bindUi() {
 }
 
 // ---- Test / automation hook --------------------------------------------------------------------
+// Installed only when the page is opened with the flag set before its scripts run (the browser
+// tests and `npm run bench` do it with an init script): production pages expose nothing.
 declare global {
-  interface Window { __actformer: ActformerHook }
+  interface Window { __actformer?: ActformerHook; __actformerTestHook?: boolean }
 }
 
 export interface ActformerHook {
@@ -663,29 +569,31 @@ export interface ActformerHook {
 const hook: ActformerHook = {
   ready: Promise.resolve(),
   isReady: false,
-  state: () => ({ ...state, backendInUse: model?.backend ?? null, loading: loadingId, error: ui.error.hidden ? null : ui.errorText.textContent }),
-  last: () => (last && model ? {
-    modelId: model.id, classId: last.motion.classId, seeds: last.motion.seeds, backend: last.backend, runMs: last.runMs,
-    dims: [last.motion.batch, last.motion.persons, last.motion.frames, last.motion.numJoints, 3],
-    joints: Array.from(last.motion.joints),
-  } : null),
+  state: () => ({ ...state, backendInUse: app.model?.backend ?? null, loading: app.loadingId, error: ui.error.hidden ? null : ui.errorText.textContent }),
+  last: () => {
+    const { model, last } = app;
+    return last && model ? {
+      modelId: model.id, classId: last.motion.classId, seeds: last.motion.seeds, backend: last.backend, runMs: last.runMs,
+      dims: [last.motion.batch, last.motion.persons, last.motion.frames, last.motion.numJoints, 3],
+      joints: Array.from(last.motion.joints),
+    } : null;
+  },
   generate: async (opts = {}) => {
     if (opts.action !== undefined) { state.action = opts.action; ui.action.value = String(opts.action); }
     if (opts.seed !== undefined) setSeed(opts.seed, false);
     if (opts.variations !== undefined) { state.variations = opts.variations; ui.variations.value = String(opts.variations); }
     await generate();
-    if (running) await running;
+    await app.idle();
   },
   setBackend: async (b) => {
-    state.backend = b;
     ui.backend.value = b;
-    if (!model) return null;
-    const got = await model.setBackend(b);
+    const got = await app.setBackend(b);
     updateStatus();
     writeUrl();
     return got;
   },
   bench: async (batch, runs) => {
+    const model = app.model;
     if (!model) throw new Error('no model loaded');
     const msPerRun: number[] = [];
     for (let i = 0; i < runs; i++) msPerRun.push((await model.generate(state.action, (state.seed + i) >>> 0, batch)).runMs);
@@ -693,7 +601,7 @@ const hook: ActformerHook = {
   },
   firstMotionMs: () => firstMotionAt,
   loseWebGpuDevice: async () => {
-    const d = await model?.webgpuDevice();
+    const d = await app.model?.webgpuDevice?.();
     if (!d) return false;
     d.destroy();
     await d.lost;
@@ -704,7 +612,7 @@ const hook: ActformerHook = {
   frame: () => player.frame,
   renderer: () => renderer,
 };
-window.__actformer = hook;
+if (window.__actformerTestHook) window.__actformer = hook;
 
 // ---- Start --------------------------------------------------------------------------------------
 async function start() {
@@ -725,35 +633,19 @@ async function start() {
     log('runtime', `onnxruntime ${gpu ? 'WebGPU' : 'WASM'} build initialised`);
   })().catch((e) => log('warmup', `runtime warm-up failed: ${errorText(e)}`)).finally(() => runtimeStarted());
   await loadCatalogue();
-  log('catalogue', `${manifestIds.length} models`);
-  const usable = manifestIds.filter((id) => models.get(id)?.meta);
-  if (usable.length === 0) {
-    showError(manifestIds.length ? 'No model could be loaded: every model’s metadata failed to load.' : 'No model is listed in models/manifest.json.');
+  log('catalogue', `${catalogue.ids.length} models`);
+  if (catalogue.usable().length === 0) {
+    showError(catalogue.ids.length ? 'No model could be loaded: every model’s metadata failed to load.' : 'No model is listed in models/manifest.json.');
     ui.retry.onclick = () => location.reload();
     return;
   }
-  const notices: string[] = [];
-  const m = resolveModel(params.model, manifestIds, usable[0]);
-  if (m.notice) notices.push(m.notice);
-  state.model = m.value;
-  const meta = models.get(state.model)?.meta;
-  if (meta) {
-    const a = resolveAction(params.action, meta.classes, 0);
-    if (a.notice) notices.push(a.notice);
-    state.action = a.value;
-  }
-  const s = resolveSeed(params.seed, randomSeed);
-  if (s.notice) notices.push(s.notice);
-  state.variations = resolveVariations(params.n).value;
-  const nv = resolveVariations(params.n);
-  if (nv.notice) notices.push(nv.notice);
-  if (backendParam.notice) notices.push(backendParam.notice);
-  state.backend = backendParam.value;
-  state.fp16 = params.fp16 !== '0';
+  const initial = initialState(params, catalogue, randomSeed);
+  Object.assign(state, initial.state);
+  const notices = initial.notices;
   ui.backend.value = state.backend;
   ui.fp16.checked = state.fp16;
   ui.variations.value = String(state.variations);
-  setSeed(s.value, false);
+  setSeed(state.seed, false);
   for (const n of notices) notify(n, 'warn');
   ui.seed.title = `A whole number 0 … ${UINT32_MAX}`;
 

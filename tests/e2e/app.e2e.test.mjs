@@ -7,7 +7,7 @@ import assert from 'node:assert/strict';
 import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { after, before, describe, it } from 'node:test';
-import { launchBrowser, openApp, resultsDir, ROOT, startPreview, startSubpathServer } from './lib.mjs';
+import { launchBrowser, newAppContext, openApp, resultsDir, ROOT, startPreview, startSubpathServer } from './lib.mjs';
 
 const publicDir = resolve(ROOT, process.env.ACTFORMER_PUBLIC_DIR || 'public');
 const manifest = JSON.parse(readFileSync(resolve(publicDir, 'models/manifest.json'), 'utf8'));
@@ -219,7 +219,7 @@ describe(`app on WASM (model ${MODEL})`, () => {
     }],
   ]) {
     it(`a ${label} model file shows an error with Retry; the page stays usable`, async () => {
-      const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+      const context = await newAppContext(browser, { viewport: { width: 1280, height: 800 } });
       const page = await context.newPage();
       let broken = true;
       // Break the fp32 file and the optional fp16 one (the app falls back from fp16 to fp32).
@@ -242,8 +242,22 @@ describe(`app on WASM (model ${MODEL})`, () => {
     });
   }
 
-  it('shows download progress while the model file arrives', async () => {
+  it('exposes no test hook to ordinary visitors, and still shows motion', async () => {
     const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+    const page = await context.newPage();
+    try {
+      await page.goto(`${server.url}?model=${MODEL}&backend=wasm&seed=3`);
+      await page.waitForFunction(() => !document.querySelector('#generate')?.disabled
+        && document.querySelector('#status-time')?.textContent !== '—', null, { timeout: 60_000 });
+      assert.equal(await page.evaluate(() => typeof window.__actformer), 'undefined');
+      assert.match(await page.textContent('#status-time'), /ms/);
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('shows download progress while the model file arrives', async () => {
+    const context = await newAppContext(browser, { viewport: { width: 1280, height: 800 } });
     const page = await context.newPage();
     let release;
     const gate = new Promise((r) => { release = r; });

@@ -79,9 +79,19 @@ export function resultsDir() {
   return RESULTS;
 }
 
+/**
+ * A browser context whose pages install the app's test hook (window.__actformer): the page
+ * exposes it only when this flag is set before its scripts run, never in production use.
+ */
+export async function newAppContext(browser, options = {}) {
+  const context = await browser.newContext(options);
+  await context.addInitScript(() => { window.__actformerTestHook = true; });
+  return context;
+}
+
 /** Open the app and wait until it is ready (a motion generated, or an error shown). */
 export async function openApp(browser, url, { query = '', timeout = 90_000, viewport = { width: 1280, height: 800 } } = {}) {
-  const context = await browser.newContext({ viewport, acceptDownloads: true });
+  const context = await newAppContext(browser, { viewport, acceptDownloads: true });
   const page = await context.newPage();
   const logs = [];
   const external = [];

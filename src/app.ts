@@ -1,0 +1,292 @@
+/**
+ * The app's logic without a page: which model is loaded (a newer request cancels an older load),
+ * generation requests merged while one runs, the first state from the URL, and the words the page
+ * shows about a model. web/main.ts binds this to the DOM; the unit tests drive it directly.
+ */
+import type { ExportContext } from './exporters';
+import {
+  errorText, formatBytes, ModelLoadError,
+  type Backend, type BackendChoice, type BackendEvent, type GenerateResult, type ModelMeta, type Progress,
+} from './model';
+import type { Skeleton } from './skeleton';
+import {
+  resolveAction, resolveBackend, resolveModel, resolveSeed, resolveVariations, type AppState, type RawParams,
+} from './state';
+
+/** What the controller needs of a loaded model (ActFormerModel has it; tests pass fakes). */
+export interface LoadedModel {
+  readonly id: string;
+  readonly meta: ModelMeta;
+  readonly skeleton: Skeleton;
+  readonly sizeBytes: number;
+  readonly fp16: boolean;
+  backend: Backend;
+  backendReason: string;
+  generate(classId: number, seed: number, batch?: number): Promise<GenerateResult>;
+  setBackend(choice: BackendChoice): Promise<Backend>;
+  dispose(): Promise<void>;
+  /** The WebGPU device in use, if any (the browser tests destroy it to test the fall-back). */
+  webgpuDevice?(): Promise<{ destroy(): void; lost: Promise<unknown> } | null>;
+}
+
+export interface LoadRequest {
+  id: string;
+  meta: ModelMeta;
+  backend: BackendChoice;
+  allowFp16: boolean;
+  signal: AbortSignal;
+  onProgress: (p: Progress) => void;
+  onBackendChange: (e: BackendEvent) => void;
+  onNotice: (text: string) => void;
+}
+
+/** How the page hears about what the controller does. Every callback is optional. */
+export interface AppEvents {
+  /** A load or a run started (true) or ended (false). */
+  busy?(busy: boolean): void;
+  /** Load progress of the file being fetched; null when the load is over. */
+  progress?(p: Progress | null, file: string): void;
+  /** The model in use changed (null while a new one loads). */
+  model?(model: LoadedModel | null): void;
+  /** A new motion from the current state, and the one it replaces (null for the first). */
+  result?(r: GenerateResult, previous: GenerateResult | null): void;
+  /** A failure to show with a retry button; null clears it. */
+  error?(message: string | null, retry?: () => void): void;
+  notice?(text: string, level: 'warn' | 'info' | 'error'): void;
+  backend?(e: BackendEvent): void;
+  log?(kind: string, text: string): void;
+}
+
+export interface CatalogueEntry { id: string; meta?: ModelMeta; error?: string }
+
+/** The models listed in the manifest, in order, with their metadata or why it failed to load. */
+export class Catalogue {
+  readonly entries = new Map<string, CatalogueEntry>();
+  constructor(readonly ids: string[] = []) {
+    for (const id of ids) this.entries.set(id, { id });
+  }
+  meta(id: string): ModelMeta | undefined { return this.entries.get(id)?.meta; }
+  /** The ids whose metadata loaded. */
+  usable(): string[] { return this.ids.filter((id) => this.meta(id)); }
+}
+
+/**
+ * The first state from the URL's parameters: unknown or malformed values fall back to defaults,
+ * each with one notice. The action is resolved against the chosen model's classes.
+ */
+export function initialState(params: RawParams, catalogue: Catalogue, randomSeed: () => number): { state: AppState; notices: string[] } {
+  const notices: string[] = [];
+  const take = <T>(r: { value: T; notice?: string }) => { if (r.notice) notices.push(r.notice); return r.value; };
+  const usable = catalogue.usable();
+  const model = take(resolveModel(params.model, catalogue.ids, usable[0] ?? catalogue.ids[0] ?? ''));
+  const meta = catalogue.meta(model);
+  const action = meta ? take(resolveAction(params.action, meta.classes, 0)) : 0;
+  const seed = take(resolveSeed(params.seed, randomSeed));
+  const variations = take(resolveVariations(params.n));
+  const backend = take(resolveBackend(params.backend));
+  return { state: { model, action, seed, variations, backend, fp16: params.fp16 !== '0' }, notices };
+}
+
+export interface Metric { mean?: number; lo?: number; hi?: number; ci?: number }
+
+/** The part of `ModelMeta.evaluation` (docs/results/<id>.json, protocol v2) the page reads. */
+export interface Evaluation {
+  protocol?: { version?: number; class_names?: string[] };
+  generated?: Record<string, Metric | null>;
+  real?: Record<string, Metric | null>;
+  reference_names?: Record<string, string>;
+}
+
+export function evaluationOf(meta: ModelMeta): Evaluation {
+  const ev = meta.evaluation;
+  return ev && typeof ev === 'object' ? ev as Evaluation : {};
+}
+
+/** The words the page shows about a model: an info line (with its tooltip) and the data credit. */
+export function describeModel(meta: ModelMeta): { info: string; infoTitle: string; credit: string } {
+  const persons = `${meta.persons} person${meta.persons > 1 ? 's' : ''}`;
+  const secs = (meta.frames / meta.fps).toFixed(1);
+  const steps = meta.training?.steps;
+  const train = steps ? ` · trained ${steps.toLocaleString()} steps` : steps === 0 ? ' · untrained' : '';
+  // the headline number, always beside the reference it must be read against: real held-out
+  // takes scored against disjoint real takes (protocol v2), never a set compared with itself
+  const ev = evaluationOf(meta);
+  const fid = ev.generated?.fid_heldout?.mean, floor = ev.real?.fid_heldout?.mean;
+  let score = '';
+  if (typeof fid === 'number' && typeof floor === 'number') {
+    const n = ev.protocol?.class_names?.length;
+    score = ` · FID ${fid.toFixed(1)} vs held-out takes (real takes score ${floor.toFixed(1)} against each other: ${(fid / floor).toFixed(1)}× that floor${n ? `, ${n} classes` : ''})`;
+  }
+  const sigma = meta.postprocess?.smooth_root_sigma_frames;
+  const filter = sigma ? ` · root low-pass σ ${sigma} frames` : '';
+  const d = meta.dataset ?? {};
+  const licence = d.licence ?? d.license;
+  return {
+    info: `${persons} · ${meta.frames} frames (${secs} s at ${meta.fps} fps) · ${meta.classes.length} actions${train}${score}${filter}`,
+    infoTitle: score
+      ? 'FID: distance between the motion features of generated and real clips, lower is better. Its yardstick is the held-out floor: real takes the model never saw, scored against other unseen real takes.'
+      : '',
+    credit: `Motion data: ${d.name ?? 'unknown dataset'}${d.attribution ? ` — ${d.attribution}` : ''}${licence ? ` (licence: ${licence})` : ''}.`,
+  };
+}
+
+/** What the exporters need to name and annotate a download of the model's motion. */
+export function exportContext(model: Pick<LoadedModel, 'meta' | 'skeleton'>, classId: number): ExportContext {
+  const meta = model.meta;
+  const c = meta.classes[classId];
+  const d = meta.dataset;
+  return {
+    modelId: meta.id, modelTitle: meta.title, className: c?.name, classLabel: c?.label,
+    skeleton: model.skeleton, limbLengths: meta.limb_lengths,
+    attribution: d ? [d.name, d.attribution, d.licence ?? d.license].filter(Boolean).join(' — ') : undefined,
+  };
+}
+
+/** Whether a new motion is laid out differently (another batch size or person count) from the previous. */
+export function layoutChanged(previous: GenerateResult | null, r: GenerateResult): boolean {
+  return !previous || previous.motion.batch !== r.motion.batch || previous.motion.persons !== r.motion.persons;
+}
+
+export type Loader = (req: LoadRequest) => Promise<LoadedModel>;
+
+/**
+ * State, the loaded model and the last motion. A model load started while another runs cancels
+ * the older one (its result, if it still arrives, is disposed); generate() while a run is in
+ * flight merges into one more run with the state as it is then, so rapid clicks cost at most one
+ * extra run and the last state always wins.
+ */
+export class AppController {
+  readonly state: AppState = { model: '', action: 0, seed: 0, variations: 1, backend: 'auto', fp16: true };
+  model: LoadedModel | null = null;
+  /** The id being loaded, or null. */
+  loadingId: string | null = null;
+  last: GenerateResult | null = null;
+  private loadedWithFp16 = true;
+  private loadAbort: AbortController | null = null;
+  private generation = 0;
+  private pending = false;
+  private running: Promise<void> | null = null;
+
+  constructor(readonly catalogue: Catalogue, private load: Loader, private events: AppEvents = {}) {}
+
+  /**
+   * Make `id` the current model and load it unless it is already loaded with the current fp16
+   * choice. Resolves true when it is ready, false when it failed or a newer request replaced it.
+   */
+  async selectModel(id: string): Promise<boolean> {
+    const ev = this.events;
+    const entry = this.catalogue.entries.get(id);
+    this.state.model = id;
+    if (!entry?.meta) {
+      ev.error?.(`Model “${id}” cannot be used: ${entry?.error ?? 'its metadata is missing'}.`);
+      return false;
+    }
+    const meta = entry.meta;
+    if (this.state.action >= meta.classes.length) this.state.action = 0;
+    if (this.model?.id === id && this.loadedWithFp16 === this.state.fp16) return true;
+    this.loadAbort?.abort();
+    const abort = new AbortController();
+    this.loadAbort = abort;
+    this.loadingId = id;
+    ev.error?.(null);
+    ev.busy?.(true);
+    const old = this.model;
+    this.model = null;
+    ev.model?.(null);
+    let lastPhase = '';
+    let file = this.state.fp16 && meta.onnx_fp16 ? meta.onnx_fp16.file : meta.onnx.file;
+    const fp16 = this.state.fp16;
+    try {
+      const loaded = await this.load({
+        id, meta, backend: this.state.backend, allowFp16: fp16, signal: abort.signal,
+        onProgress: (p) => {
+          if (this.loadAbort !== abort) return;
+          if (p.phase !== lastPhase) ev.log?.('load-phase', `${id}: ${p.phase}`);
+          lastPhase = p.phase;
+          ev.progress?.(p, file);
+        },
+        onBackendChange: (e) => this.onBackendChange(e),
+        onNotice: (text) => { ev.notice?.(text, 'warn'); file = meta.onnx.file; },
+      });
+      if (this.loadAbort !== abort) { void loaded.dispose(); return false; }
+      void old?.dispose();
+      this.model = loaded;
+      this.loadedWithFp16 = fp16;
+      ev.log?.('model', `${id} loaded (${formatBytes(loaded.sizeBytes)}, ${loaded.backend})`);
+      return true;
+    } catch (e) {
+      if (this.loadAbort !== abort) return false;
+      void old?.dispose();
+      const msg = e instanceof ModelLoadError ? e.message : `Loading failed: ${errorText(e)}`;
+      ev.log?.('load-error', msg);
+      ev.error?.(msg, () => void this.retry());
+      return false;
+    } finally {
+      if (this.loadAbort === abort) {
+        this.loadingId = null;
+        ev.progress?.(null, file);
+        ev.busy?.(false);
+        ev.model?.(this.model);
+      }
+    }
+  }
+
+  /** Load the current model again and generate (the error's retry button). */
+  async retry(): Promise<void> {
+    this.events.error?.(null);
+    if (await this.selectModel(this.state.model)) await this.generate();
+  }
+
+  /** Generate with the current state; requests made while a run is in flight merge into one more run. */
+  generate(): Promise<void> {
+    if (this.running) { this.pending = true; return this.running; }
+    this.running = (async () => {
+      do {
+        this.pending = false;
+        await this.generateOnce();
+      } while (this.pending);
+    })().finally(() => { this.running = null; });
+    return this.running;
+  }
+
+  /** Resolves when no run is in flight or queued. */
+  async idle(): Promise<void> {
+    while (this.running) await this.running;
+  }
+
+  /** Switch the backend of the loaded model (and remember the choice for the next load). */
+  async setBackend(choice: BackendChoice): Promise<Backend | null> {
+    this.state.backend = choice;
+    if (!this.model) return null;
+    return this.model.setBackend(choice);
+  }
+
+  private async generateOnce(): Promise<void> {
+    const model = this.model;
+    if (!model || this.loadingId) return;
+    const ev = this.events;
+    const my = ++this.generation;
+    const { action, seed, variations } = this.state;
+    ev.busy?.(true);
+    try {
+      const r = await model.generate(action, seed, variations);
+      if (my !== this.generation || this.model !== model) return;
+      const previous = this.last;
+      this.last = r;
+      ev.log?.('generate', `${model.id} class ${action} seed ${seed} ×${variations}: ${r.runMs.toFixed(1)} ms on ${r.backend}`);
+      ev.result?.(r, previous);
+    } catch (e) {
+      ev.log?.('generate-error', errorText(e));
+      ev.notice?.(`Generation failed: ${errorText(e)}`, 'error');
+    } finally {
+      ev.busy?.(false);
+    }
+  }
+
+  private onBackendChange(e: BackendEvent) {
+    this.events.log?.('backend', `${e.from ?? '-'} → ${e.to} (${e.cause}): ${e.reason}`);
+    if (e.cause === 'fallback') this.events.notice?.(`Switched to WebAssembly: ${e.reason}.`, 'warn');
+    else if (e.cause === 'initial' && e.to === 'wasm' && this.state.backend === 'webgpu') this.events.notice?.(`${e.reason}.`, 'warn');
+    this.events.backend?.(e);
+  }
+}

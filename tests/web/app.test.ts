@@ -1,0 +1,233 @@
+/** The app controller without a page: first state from the URL, load cancellation, merged requests, model words. */
+import { describe, expect, it } from 'vitest';
+import {
+  AppController, Catalogue, describeModel, exportContext, initialState, layoutChanged,
+  type LoadedModel, type LoadRequest,
+} from '../../src/app';
+import type { GenerateResult, ModelMeta } from '../../src/model';
+import { readParams } from '../../src/state';
+import { readMeta } from './helpers';
+
+const meta = (id: string, classes = ['walk', 'run', 'bow']): ModelMeta => ({
+  ...readMeta('bandai-1p'), id, title: id.toUpperCase(),
+  classes: classes.map((name, index) => ({ index, name, label: name[0].toUpperCase() + name.slice(1) })),
+});
+
+function catalogue(...entries: [string, ModelMeta | string][]) {
+  const c = new Catalogue(entries.map(([id]) => id));
+  for (const [id, m] of entries) c.entries.set(id, typeof m === 'string' ? { id, error: m } : { id, meta: m });
+  return c;
+}
+
+/** A promise resolved from outside. */
+function deferred<T>() {
+  let resolve!: (v: T) => void, reject!: (e: unknown) => void;
+  const promise = new Promise<T>((res, rej) => { resolve = res; reject = rej; });
+  return { promise, resolve, reject };
+}
+
+/** A model whose runs resolve when the test says so, recording what they were asked. */
+class FakeModel implements LoadedModel {
+  readonly skeleton = {} as LoadedModel['skeleton'];
+  readonly sizeBytes = 1000;
+  readonly fp16 = false;
+  backend: 'wasm' | 'webgpu' = 'wasm';
+  backendReason = 'test';
+  disposed = false;
+  runs: { classId: number; seed: number; batch: number; done: ReturnType<typeof deferred<void>> }[] = [];
+  autoResolve = true;
+  constructor(readonly meta: ModelMeta) {}
+  get id() { return this.meta.id; }
+  async generate(classId: number, seed: number, batch = 1): Promise<GenerateResult> {
+    const done = deferred<void>();
+    this.runs.push({ classId, seed, batch, done });
+    if (this.autoResolve) done.resolve();
+    await done.promise;
+    const motion = { batch, persons: this.meta.persons, frames: this.meta.frames, classId, seeds: [seed], fps: 30 };
+    return { motion, ms: 1, runMs: 1, backend: this.backend } as unknown as GenerateResult;
+  }
+  async setBackend(choice: 'auto' | 'wasm' | 'webgpu') { this.backend = choice === 'webgpu' ? 'webgpu' : 'wasm'; return this.backend; }
+  async dispose() { this.disposed = true; }
+}
+
+describe('initial state from the URL', () => {
+  const cat = catalogue(['bandai-1p', meta('bandai-1p')], ['cmu-2p', meta('cmu-2p', ['salsa'])], ['broken', 'HTTP 404']);
+
+  it('resolves every parameter, the action against the chosen model', () => {
+    const { state, notices } = initialState(readParams('?model=cmu-2p&action=salsa&seed=9&n=3&backend=wasm&fp16=0'), cat, () => 1);
+    expect(state).toEqual({ model: 'cmu-2p', action: 0, seed: 9, variations: 3, backend: 'wasm', fp16: false });
+    expect(notices).toEqual([]);
+    expect(initialState(readParams('?model=bandai-1p&action=bow'), cat, () => 1).state.action).toBe(2);
+  });
+
+  it('gives one notice per bad value and falls back to the first usable model', () => {
+    const { state, notices } = initialState(readParams('?model=nope&action=moonwalk&seed=x&n=99&backend=cuda'), cat, () => 5);
+    expect(state).toMatchObject({ model: 'bandai-1p', action: 0, seed: 5, variations: 8, backend: 'auto', fp16: true });
+    expect(notices).toHaveLength(5);
+    expect(notices.filter((n) => /Variations/.test(n))).toHaveLength(1);
+    expect(notices[0]).toMatch(/nope/);
+  });
+
+  it('starts on the first usable model when the first listed one is broken', () => {
+    const broken = catalogue(['broken', 'HTTP 404'], ['cmu-2p', meta('cmu-2p', ['salsa'])]);
+    expect(initialState(readParams(''), broken, () => 1).state.model).toBe('cmu-2p');
+  });
+});
+
+describe('model loading', () => {
+  it('a newer request cancels the older load, whose model is disposed when it still arrives', async () => {
+    const cat = catalogue(['a', meta('a')], ['b', meta('b')]);
+    const pending = new Map<string, ReturnType<typeof deferred<LoadedModel>>>();
+    const signals = new Map<string, AbortSignal>();
+    const app = new AppController(cat, (req: LoadRequest) => {
+      const d = deferred<LoadedModel>();
+      pending.set(req.id, d);
+      signals.set(req.id, req.signal);
+      return d.promise;
+    });
+    const first = app.selectModel('a');
+    const second = app.selectModel('b');
+    expect(signals.get('a')!.aborted).toBe(true);
+    expect(app.loadingId).toBe('b');
+    const modelB = new FakeModel(meta('b'));
+    pending.get('b')!.resolve(modelB);
+    expect(await second).toBe(true);
+    const modelA = new FakeModel(meta('a'));
+    pending.get('a')!.resolve(modelA);
+    expect(await first).toBe(false);
+    expect(app.model).toBe(modelB);
+    expect(modelA.disposed).toBe(true);
+    expect(app.loadingId).toBeNull();
+  });
+
+  it('does not reload the loaded model, reloads when fp16 changes, disposes the old one', async () => {
+    const cat = catalogue(['a', meta('a')]);
+    const loads: LoadRequest[] = [];
+    const app = new AppController(cat, async (req) => { loads.push(req); return new FakeModel(meta('a')); });
+    expect(await app.selectModel('a')).toBe(true);
+    expect(await app.selectModel('a')).toBe(true);
+    expect(loads).toHaveLength(1);
+    const old = app.model as FakeModel;
+    app.state.fp16 = false;
+    expect(await app.selectModel('a')).toBe(true);
+    expect(loads.map((l) => l.allowFp16)).toEqual([true, false]);
+    expect(old.disposed).toBe(true);
+  });
+
+  it('a failed load reports an error with a retry that loads again; missing metadata says why', async () => {
+    const cat = catalogue(['a', meta('a')], ['gone', 'HTTP 404']);
+    const errors: (string | null)[] = [];
+    let retry: (() => void) | undefined;
+    let fail = true;
+    const app = new AppController(cat, async () => {
+      if (fail) throw new Error('network down');
+      return new FakeModel(meta('a'));
+    }, { error: (m, r) => { errors.push(m); if (r) retry = r; } });
+    expect(await app.selectModel('a')).toBe(false);
+    expect(errors.at(-1)).toMatch(/network down/);
+    fail = false;
+    retry!();
+    await new Promise((r) => setTimeout(r, 0));
+    await app.idle();
+    expect(app.model?.id).toBe('a');
+    expect(app.last).not.toBeNull();
+    expect(await app.selectModel('gone')).toBe(false);
+    expect(errors.at(-1)).toMatch(/gone.*HTTP 404/);
+  });
+
+  it('keeps the action when the new model has it, resets it when not', async () => {
+    const cat = catalogue(['a', meta('a')], ['one', meta('one', ['salsa'])]);
+    const app = new AppController(cat, async (req) => new FakeModel(req.meta));
+    app.state.action = 2;
+    await app.selectModel('a');
+    expect(app.state.action).toBe(2);
+    await app.selectModel('one');
+    expect(app.state.action).toBe(0);
+  });
+});
+
+describe('generation requests', () => {
+  async function ready() {
+    const cat = catalogue(['a', meta('a')]);
+    const model = new FakeModel(meta('a'));
+    const results: GenerateResult[] = [];
+    const app = new AppController(cat, async () => model, { result: (r) => results.push(r) });
+    await app.selectModel('a');
+    return { app, model, results };
+  }
+
+  it('requests made during a run merge into one more run with the latest state', async () => {
+    const { app, model, results } = await ready();
+    model.autoResolve = false;
+    const first = app.generate();
+    for (const seed of [1, 2, 3, 4]) { app.state.seed = seed; void app.generate(); }
+    expect(model.runs).toHaveLength(1);
+    model.runs[0].done.resolve();
+    await new Promise((r) => setTimeout(r, 0));
+    expect(model.runs).toHaveLength(2);
+    expect(model.runs[1].seed).toBe(4);
+    model.runs[1].done.resolve();
+    await first;
+    await app.idle();
+    expect(model.runs).toHaveLength(2);
+    expect(results.map((r) => r.motion.seeds[0])).toEqual([0, 4]);
+    expect(app.last?.motion.seeds).toEqual([4]);
+  });
+
+  it('drops a run whose model was replaced meanwhile, and does not run while a model loads', async () => {
+    const { app, model, results } = await ready();
+    model.autoResolve = false;
+    const run = app.generate();
+    const next = deferred<LoadedModel>();
+    const cat2 = app.catalogue;
+    cat2.ids.push('b');
+    cat2.entries.set('b', { id: 'b', meta: meta('b') });
+    (app as unknown as { load: () => Promise<LoadedModel> }).load = () => next.promise;
+    const switching = app.selectModel('b');
+    const merged = app.generate();                        // merged into the run in flight
+    model.runs[0].done.resolve();
+    await run;
+    await merged;
+    expect(model.runs).toHaveLength(1);                   // no run while the new model loads
+    expect(results).toHaveLength(0);                      // the old model's motion is not shown
+    next.resolve(new FakeModel(meta('b')));
+    await switching;
+    await app.generate();
+    expect(results.map((r) => r.motion.classId)).toHaveLength(1);
+    expect(app.model?.id).toBe('b');
+  });
+
+  it('tells whether the layout changed', () => {
+    const r = (batch: number, persons: number) => ({ motion: { batch, persons } }) as unknown as GenerateResult;
+    expect(layoutChanged(null, r(1, 1))).toBe(true);
+    expect(layoutChanged(r(1, 1), r(1, 1))).toBe(false);
+    expect(layoutChanged(r(1, 1), r(3, 1))).toBe(true);
+    expect(layoutChanged(r(1, 1), r(1, 2))).toBe(true);
+  });
+});
+
+describe('words about a model', () => {
+  it('puts the FID beside its held-out floor and names the data', () => {
+    const m = readMeta('bandai-1p');
+    const text = describeModel(m);
+    const ev = m.evaluation as { generated: { fid_heldout: { mean: number } }; real: { fid_heldout: { mean: number } } };
+    expect(text.info).toContain(`FID ${ev.generated.fid_heldout.mean.toFixed(1)} vs held-out takes`);
+    expect(text.info).toContain(`real takes score ${ev.real.fid_heldout.mean.toFixed(1)} against each other`);
+    expect(text.infoTitle).toMatch(/held-out floor/);
+    expect(text.credit).toContain(m.dataset!.name!);
+  });
+
+  it('says nothing about quality when there is no evaluation', () => {
+    const text = describeModel({ ...meta('x'), evaluation: undefined, training: { steps: 0 } });
+    expect(text.info).not.toMatch(/FID/);
+    expect(text.info).toContain('untrained');
+    expect(text.infoTitle).toBe('');
+  });
+
+  it('gives the exporters the class and the attribution', () => {
+    const m = meta('a');
+    const ctx = exportContext({ meta: m, skeleton: {} as LoadedModel['skeleton'] }, 1);
+    expect(ctx).toMatchObject({ modelId: 'a', className: 'run', classLabel: 'Run' });
+    expect(ctx.attribution).toContain(m.dataset!.name!);
+  });
+});
