@@ -76,7 +76,7 @@ def section(model_id):
                      f"{short_reference(res['reference_names'][key])} | {cell(ratio, 2) if ratio else ''} |")
     copy = (res.get("copy_of_training") or {}).get("fid_heldout")
     if copy:
-        lines.append(f"| FID vs held-out takes of a copy of the training takes |" + (" |" if unf else "") +
+        lines.append("| FID vs held-out takes of a copy of the training takes |" + (" |" if unf else "") +
                      f" | {cell(copy)} | what a generator that reproduced its training takes exactly would score "
                      f"(the held-out styles' shift) | |")
     a = res.get("all_classes")

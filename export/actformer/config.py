@@ -40,6 +40,9 @@ class ModelConfig:
 # these keys existed carry none of them and were trained with these values.
 LEGACY_NETWORKS = {"d_spectral_norm": "joint", "d_flow": "forward", "d_final_pad": 0,
                    "g_final_norm_sn": False, "init": "torch"}
+# The keys that shape only the discriminator: a fine-tune may change them (D re-adapts), while the
+# generator's must stay as its weights were trained.
+DISCRIMINATOR_KEYS = ("d_spectral_norm", "d_flow", "d_final_pad")
 
 
 @dataclass
@@ -57,6 +60,13 @@ class TrainConfig:
     # transform applied to a sample with this probability: a yaw turn of up to 30 degrees and a
     # ground shift of up to 0.5 m. 0 = the paper's training. Against D overfitting on small data.
     augment: float = 0.0
+    # Augmentation of the real takes themselves (what the generator learns to make; data/feeder.py):
+    # a left-right mirror image of the whole scene with this probability, a turn of the whole scene
+    # about the vertical by up to scene_rotate degrees, playback speed changed by up to scene_speed
+    # (0.15: 0.85x to 1.15x). All 0 = the takes as recorded (the paper).
+    scene_mirror: float = 0.0
+    scene_rotate: float = 0.0
+    scene_speed: float = 0.0
     checkpoint_every: int = 200  # cycles
     log_every: int = 10
     seed: int = 0
@@ -120,6 +130,9 @@ def validate(cfg: Config):
         (t.d_steps >= 1, "train.d_steps must be >= 1"),
         (0 <= t.ema < 1, "train.ema must be in [0, 1)"),
         (0 <= t.augment < 1, "train.augment must be a probability in [0, 1) (0 = off)"),
+        (0 <= t.scene_mirror <= 1, "train.scene_mirror must be a probability in [0, 1]"),
+        (0 <= t.scene_rotate <= 180, "train.scene_rotate must be in [0, 180] degrees"),
+        (0 <= t.scene_speed < 0.5, "train.scene_speed must be a fraction in [0, 0.5)"),
         (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),
     ]
     for ok, msg in checks:
@@ -155,6 +168,14 @@ def legacy_networks(model: ModelConfig):
     """Switch a model config's networks to LEGACY_NETWORKS (before training: the weights differ)."""
     for key, value in LEGACY_NETWORKS.items():
         setattr(model, key, value)
+    return model
+
+
+def discriminator_networks(model: ModelConfig, networks: str):
+    """Set only the discriminator's keys to `networks` ("paper": the official code's, "legacy")."""
+    source = LEGACY_NETWORKS if networks == "legacy" else {k: getattr(ModelConfig(), k) for k in DISCRIMINATOR_KEYS}
+    for key in DISCRIMINATOR_KEYS:
+        setattr(model, key, source[key])
     return model
 
 

@@ -43,7 +43,6 @@ where the persons stand relative to each other (partner_distance is reported sep
 """
 import argparse
 import json
-import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 

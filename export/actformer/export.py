@@ -10,19 +10,24 @@ against PyTorch before anything is written; every file is written to a temporary
 import argparse
 import hashlib
 import json
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from .checkpoint import atomic_write_bytes, generator_from_checkpoint, load_checkpoint
+from .config import LEGACY_NETWORKS, from_checkpoint_dict
+from .data.dataset import load_dataset
+from .data.feeder import Feeder
 from .layers import fold_spectral_norm
+from .metrics import motion_statistics
 from .noise import mulberry32, normals, seeded_noise
+from .paths import repo_root, resolve_data_path
+from .recognizer import sample_windows
 from .sampling import JointsModel, meta_from_checkpoint
 from .skeleton import JOINT_NAMES, PARENTS
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 OPSET = 18          # torch.export's exporter; the TorchScript fallback writes 17
 FALLBACK_OPSET = 17
 PARITY_TOL_M = 1e-4
@@ -36,13 +41,6 @@ class ExportError(RuntimeError):
     pass
 
 
-def _write_atomic(path: Path, data: bytes):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def _json_bytes(obj):
     return (json.dumps(obj, indent=1) + "\n").encode()
 
@@ -53,7 +51,6 @@ def sha256_bytes(data: bytes):
 
 def inference_generator(ckpt, use_ema=True, where="checkpoint"):
     """EMA generator when the checkpoint has one, else the trained one with spectral norm folded."""
-    from .train import generator_from_checkpoint
     gen, _ = generator_from_checkpoint(ckpt, use_ema, where)
     return fold_spectral_norm(gen)
 
@@ -103,7 +100,7 @@ def to_fp16(data: bytes, min_elements=1024):
     """Half-size model: large float initialisers stored as fp16 and cast back to fp32 at load, so
     the arithmetic stays fp32 (full fp16 compute drifts by millimetres through 60 frames of FK)."""
     import onnx
-    from onnx import helper, numpy_helper, TensorProto
+    from onnx import TensorProto, helper, numpy_helper
     model = onnx.load_from_string(data)
     graph = model.graph
     casts, keep = [], []
@@ -152,9 +149,6 @@ def fit_root_smoothing(gen, limb_lengths, dataset, samples=500, seed=0, max_sigm
     """The root low-pass sigma (frames) at which the generator's root jitter (metrics.motion_statistics)
     matches the training data's: the filter removes the shaking the data does not have, no more.
     Returns (sigma, {"data": .., "unfiltered": .., "filtered": ..} root jitter in m/s^2)."""
-    from .data.feeder import Feeder
-    from .metrics import motion_statistics
-    from .recognizer import sample_windows
 
     feeder = Feeder(dataset, split="train", frames=gen.cfg.frames)
     real, _ = sample_windows(feeder, 1000, np.random.default_rng(seed))
@@ -181,22 +175,18 @@ def fit_root_smoothing(gen, limb_lengths, dataset, samples=500, seed=0, max_sigm
 
 def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=None, manifest=None, fp16=True,
            use_ema=True, quiet=False, smooth_root=0.0, smooth_limbs=0.0, selection=None):
-    from .train import load_checkpoint
-    from .config import LEGACY_NETWORKS, from_checkpoint_dict
     log = (lambda *a: None) if quiet else (lambda *a: print("[export]", *a, file=sys.stderr))
     ckpt = load_checkpoint(checkpoint)
     cfg = from_checkpoint_dict(ckpt["config"], where=f"{checkpoint}: config")
     m = cfg.model
     out_prefix = Path(out_prefix)
     model_id = out_prefix.name
-    fixtures_dir = Path(fixtures_dir or REPO_ROOT / "tests" / "fixtures")
+    fixtures_dir = Path(fixtures_dir or repo_root() / "tests" / "fixtures")
     manifest = Path(manifest or out_prefix.parent / "manifest.json")
     base_meta = meta_from_checkpoint(ckpt, cfg)
     gen = inference_generator(ckpt, use_ema=use_ema, where=str(checkpoint))
     fitted = None
     if smooth_root == "auto":
-        from .data.dataset import load_dataset
-        from .train import resolve_data_path
         dataset = load_dataset(resolve_data_path(cfg, (ckpt.get("dataset") or {}).get("path")))
         if dataset.sha256 != (ckpt.get("dataset") or {}).get("sha256"):
             raise ExportError(f"{dataset.path} is not the dataset {checkpoint} was trained on (sha256 differs); "
@@ -261,19 +251,19 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
     golden = {"id": model_id, "tolerance_m": PARITY_TOL_M,
               "cases": [{"class_id": int(c), "seed": int(s), "joints": np.round(got[i], 6).tolist()} for i, (c, s) in enumerate(cases)]}
 
-    _write_atomic(out_prefix.with_suffix(".onnx"), data)
+    atomic_write_bytes(out_prefix.with_suffix(".onnx"), data)
     fp16_path = out_prefix.with_name(f"{model_id}.fp16.onnx")
     if half is not None:
-        _write_atomic(fp16_path, half)
+        atomic_write_bytes(fp16_path, half)
     elif fp16_path.exists():
         fp16_path.unlink()
-    _write_atomic(out_prefix.with_suffix(".json"), _json_bytes(meta))
-    _write_atomic(fixtures_dir / f"{model_id}-golden.json", json.dumps(golden, separators=(",", ":")).encode())
-    _write_atomic(fixtures_dir / "noise-golden.json", _json_bytes(noise_golden()))
+    atomic_write_bytes(out_prefix.with_suffix(".json"), _json_bytes(meta))
+    atomic_write_bytes(fixtures_dir / f"{model_id}-golden.json", json.dumps(golden, separators=(",", ":")).encode())
+    atomic_write_bytes(fixtures_dir / "noise-golden.json", _json_bytes(noise_golden()))
     ids = json.loads(manifest.read_text()).get("models", []) if manifest.exists() else []
     if model_id not in ids:
         ids.append(model_id)
-    _write_atomic(manifest, _json_bytes({"models": ids}))
+    atomic_write_bytes(manifest, _json_bytes({"models": ids}))
     log(f"wrote {out_prefix}.onnx/.json, {fixtures_dir / (model_id + '-golden.json')}, manifest {manifest}")
     return meta
 
@@ -291,7 +281,7 @@ def update_metadata(meta_path, evaluation=None, selection=None):
         meta["evaluation"] = evaluation
     if selection is not None:
         meta["training"]["selected_by"] = selection
-    _write_atomic(meta_path, _json_bytes(meta))
+    atomic_write_bytes(meta_path, _json_bytes(meta))
     return meta
 
 

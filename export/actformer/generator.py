@@ -5,7 +5,6 @@ Blocks alternate an I-Former (attention among the P persons of one frame) and a 
 (attention among the T+1 frames of one person). Output: per token a 25x3 skeleton in the
 canonical form (root position + unit limb vectors).
 """
-import math
 
 import torch
 import torch.nn as nn

@@ -33,29 +33,11 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from actformer.skeleton import EDGES, FOOT_JOINTS, NUM_JOINTS, fk
+from .graph import adjacency, hop_distance
+from .skeleton import EDGES, FOOT_JOINTS, NUM_JOINTS, fk
 
 # --------------------------------------------------------------------------------------------
 # Graph: NTU-25 with the spatial partition strategy
-
-
-def hop_distance(num_nodes, edges, max_hop=None):
-    """(V, V) hop counts between joints (BFS), inf beyond max_hop."""
-    adj = [[] for _ in range(num_nodes)]
-    for i, j in edges:
-        adj[i].append(j)
-        adj[j].append(i)
-    dist = np.full((num_nodes, num_nodes), np.inf)
-    for s in range(num_nodes):
-        dist[s, s], frontier = 0, [s]
-        while frontier:
-            nxt = [n for u in frontier for n in adj[u] if dist[s, n] == np.inf]
-            for n in nxt:
-                dist[s, n] = dist[s, frontier[0]] + 1
-            frontier = list(dict.fromkeys(nxt))
-    if max_hop is not None:
-        dist[dist > max_hop] = np.inf
-    return dist
 
 
 def spatial_adjacency(center=20, num_nodes=NUM_JOINTS, edges=EDGES):
@@ -64,7 +46,7 @@ def spatial_adjacency(center=20, num_nodes=NUM_JOINTS, edges=EDGES):
     degree (A D^-1) as in the reference code. Unlike that code, the distance to the centre is the
     full graph distance: its max_hop=1 truncation makes most joints 'inf' from the centre and
     folds them into one subset."""
-    dist = hop_distance(num_nodes, edges)
+    dist = hop_distance(adjacency(num_nodes, edges))
     hop1 = dist <= 1
     norm = hop1 / hop1.sum(axis=0, keepdims=True)
     depth = dist[:, center]  # distance of each joint to the centre

@@ -43,6 +43,14 @@ def _fk_order():
 FK_ORDER = _fk_order()  # parents before children
 assert sorted(FK_ORDER) == list(range(NUM_JOINTS))
 
+# Left <-> right joint pairs: a mirror image swaps them (and negates x).
+LEFT_RIGHT = [(4, 8), (5, 9), (6, 10), (7, 11), (12, 16), (13, 17), (14, 18), (15, 19), (21, 23), (22, 24)]
+MIRROR_PERMUTATION = list(range(NUM_JOINTS))
+for _l, _r in LEFT_RIGHT:
+    MIRROR_PERMUTATION[_l], MIRROR_PERMUTATION[_r] = _r, _l
+assert all(PARENTS[MIRROR_PERMUTATION[j]] == (-1 if PARENTS[j] < 0 else MIRROR_PERMUTATION[PARENTS[j]])
+           for j in range(NUM_JOINTS)), "mirroring must map the skeleton onto itself"
+
 # Feet (ankles and foot joints) — used to put the ground at y = 0.
 FOOT_JOINTS = [14, 15, 18, 19]
 

@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .train import atomic_save, load_checkpoint, snapshot
+from .checkpoint import atomic_save, load_checkpoint, snapshot
 
 
 def main(argv=None):

@@ -9,7 +9,6 @@ continues bit-exactly from a full checkpoint, or from a compact fp16 snapshot (s
 Multi-process: `torchrun --nproc_per_node N -m actformer.train ...` (gloo on CPU, nccl on GPU).
 """
 import argparse
-import copy
 import csv
 import json
 import math
@@ -25,11 +24,33 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .config import LEGACY_NETWORKS, Config, ConfigError, from_checkpoint_dict, load_config, to_dict, use_legacy_networks, validate
+# checkpoint reading lives in checkpoint.py; its names stay importable from here for old scripts
+from .checkpoint import (  # noqa: F401
+    atomic_save,
+    atomic_write,
+    effective_state,
+    generator_from_checkpoint,
+    load_checkpoint,
+    load_generator,
+    plain_generator,
+    snapshot,
+)
+from .config import (
+    LEGACY_NETWORKS,
+    Config,
+    ConfigError,
+    discriminator_networks,
+    from_checkpoint_dict,
+    load_config,
+    to_dict,
+    use_legacy_networks,
+    validate,
+)
 from .discriminator import Discriminator
 from .generator import Generator, motion_to_channels
+from .layers import SpectralNorm
+from .paths import resolve_data_path
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 RUNS_DIR = Path(os.environ.get("ACTFORMER_RUNS", Path.home() / ".cache" / "actformer" / "runs"))
 
 
@@ -38,30 +59,7 @@ class DivergenceError(RuntimeError):
 
 
 # ---------------------------------------------------------------------------------------------
-# Weights: effective (spectral-normalised) generator weights, EMA, checkpoints
-
-def effective_state(gen: Generator):
-    """State of `gen` with spectral norm applied (W / sigma), keyed like a plain generator."""
-    was_training = gen.training
-    gen.eval()  # eval: read the stored singular vectors, no power iteration
-    out = {}
-    with torch.no_grad():
-        for name, module in gen.named_modules():
-            if hasattr(module, "parametrizations"):
-                out[f"{name}.weight"] = module.weight.detach().clone()
-        for name, tensor in gen.state_dict().items():
-            if ".parametrizations." not in name:
-                out[name] = tensor.detach().clone()
-    gen.train(was_training)
-    return out
-
-
-def plain_generator(model_cfg):
-    """A generator without spectral-norm parametrisations (EMA, export, inference)."""
-    cfg = copy.deepcopy(model_cfg)
-    cfg.spectral_norm_g = False
-    return Generator(cfg)
-
+# Augmentation, EMA
 
 def augment(x, persons, p, gen):
     """Differentiable augmentation of discriminator inputs (Zhao et al. 2020, DiffAugment), for
@@ -95,49 +93,24 @@ def update_ema(ema: Generator, gen: Generator, decay: float):
             tensor.copy_(eff[name])
 
 
-def atomic_save(obj, path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+def native_bf16(device):
+    """Whether bf16 autocast runs on bf16 hardware here: a CUDA GPU with bf16, or a CPU whose oneDNN
+    has bf16 kernels (AVX-512 BF16, AMX). Elsewhere torch emulates bf16: a cmu-2p cycle measured
+    101 s against 8 s in fp32 on an AVX2-only CPU, so there bf16 is not worth asking for."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return device.type == "cpu" and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
 def hardware_string():
     if torch.cuda.is_available():
         return torch.cuda.get_device_name(0)
-    return f"{platform.processor() or platform.machine()} CPU, {os.cpu_count()} cores"
-
-
-def load_checkpoint(path):
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"checkpoint {path} does not exist")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # truncated or not a checkpoint
-        raise ValueError(f"checkpoint {path} cannot be read: {e}") from None
-    if not isinstance(ckpt, dict) or "G" not in ckpt or "config" not in ckpt:
-        raise ValueError(f"checkpoint {path} is not an actformer checkpoint (no 'G'/'config')")
-    return ckpt
-
-
-def generator_from_checkpoint(ckpt, use_ema=True, where="checkpoint"):
-    """(generator in eval mode, Config) from an already loaded checkpoint or snapshot."""
-    cfg = from_checkpoint_dict(ckpt["config"], where=f"{where}: config")
-    if use_ema and ckpt.get("G_ema") is not None:
-        gen = plain_generator(cfg.model)
-        gen.load_state_dict({k: v.float() for k, v in ckpt["G_ema"].items()})
-    else:
-        gen = Generator(cfg.model)
-        gen.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["G"].items()})
-    return gen.eval(), cfg
-
-
-def load_generator(path, use_ema=True):
-    """(generator in eval mode, Config, checkpoint dict) from a checkpoint or snapshot file."""
-    ckpt = load_checkpoint(path)
-    gen, cfg = generator_from_checkpoint(ckpt, use_ema, where=str(path))
-    return gen, cfg, ckpt
+    try:  # the CPU's model name on Linux (training speed depends on it: AVX2 vs AVX-512/AMX)
+        name = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        name = platform.processor() or platform.machine()
+    return f"{name} CPU, {os.cpu_count()} cores"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -145,7 +118,7 @@ def load_generator(path, use_ema=True):
 
 class Trainer:
     def __init__(self, cfg: Config, dataset, out_dir: Path, rank=0, world_size=1, device="cpu"):
-        from .data.feeder import Feeder
+        from .data.feeder import Feeder, SceneAugment
 
         self.cfg, self.dataset, self.out_dir = cfg, dataset, Path(out_dir)
         self.rank, self.world_size, self.device = rank, world_size, torch.device(device)
@@ -154,7 +127,9 @@ class Trainer:
             raise ConfigError(f"config {cfg.name}: model.persons={m.persons} but dataset {dataset.path} has {dataset.persons} person(s)")
         if dataset.num_classes != m.num_classes:
             raise ConfigError(f"config {cfg.name}: model.num_classes={m.num_classes} but dataset {dataset.path} has {dataset.num_classes} classes {dataset.class_names}")
-        self.feeder = Feeder(dataset, split="train", frames=m.frames, class_balanced=t.class_balanced, seed=t.seed + rank)
+        scene = SceneAugment(mirror=t.scene_mirror, rotate=t.scene_rotate, speed=t.scene_speed)
+        self.feeder = Feeder(dataset, split="train", frames=m.frames, class_balanced=t.class_balanced, seed=t.seed + rank,
+                             scene=scene)
         torch.manual_seed(t.seed)  # identical initial weights on every rank
         self.G = Generator(m).to(self.device)
         self.D = Discriminator(m).to(self.device)
@@ -180,7 +155,13 @@ class Trainer:
         self.label_probs = torch.tensor(present / present.sum() if t.class_balanced else counts / counts.sum())
         self.step, self.wall_time = 0, 0.0
         self.history = []
-        self.autocast = (torch.autocast(self.device.type, dtype=torch.bfloat16) if t.bf16 else nullcontext())
+        self.lineage = []  # the runs whose weights this one started from (fine-tunes)
+        # train.bf16 asks for bf16 where the hardware has it; emulated bf16 would be ~13x slower
+        self.bf16 = bool(t.bf16 and native_bf16(self.device))
+        if t.bf16 and not self.bf16 and rank == 0:
+            print(f"[train] bf16 asked for, but this {self.device.type} has no bf16 kernels "
+                  f"(capability {torch.backends.cpu.get_cpu_capability()}): training in fp32", file=sys.stderr)
+        self.autocast = (torch.autocast(self.device.type, dtype=torch.bfloat16) if self.bf16 else nullcontext())
 
     # --- one cycle: d_steps discriminator updates, then one generator update -------------------
     def _fake_labels(self, n):
@@ -247,6 +228,7 @@ class Trainer:
                         "persons": self.dataset.persons, "meta": self.dataset.meta},
             "hardware": hardware_string(),
             "history": self.history,
+            "lineage": self.lineage,
         }
 
     def load_state(self, ckpt, source="checkpoint"):
@@ -266,9 +248,43 @@ class Trainer:
             print(f"[train] {source} has no optimiser moments: Adam restarts its running averages", file=sys.stderr)
         self.step, self.wall_time = int(ckpt["step"]), float(ckpt.get("wall_time", 0.0))
         self.history = list(ckpt.get("history", []))
+        self.lineage = list(ckpt.get("lineage", []))
         self.gen.set_state(ckpt["rng"]["torch"])
         if self.rank == 0 or self.world_size == 1:
             self.np_rng.bit_generator.state = ckpt["rng"]["numpy"]
+
+    def start_from_weights(self, ckpt, source="checkpoint"):
+        """A fine-tune: this run's networks take `ckpt`'s weights (G, its EMA, D), while the
+        optimisers and random streams start afresh from this config's seed. The discriminator may
+        have another form than the one it was trained in (e.g. the official code's whole-layer
+        spectral norm, flow and padding over legacy weights): its raw weights carry over (same
+        shapes) and its spectral-norm estimates are re-converged for the new form. The step count
+        and loss history go on, so the run reports the training its weights have had in total."""
+        def cast(sd, ref):
+            return {k: (v.to(ref[k].dtype) if torch.is_tensor(v) else v) for k, v in sd.items()}
+        self.G.load_state_dict(cast(ckpt["G"], self.G.state_dict()))
+        if self.G_ema is not None:
+            if ckpt.get("G_ema") is not None:
+                self.G_ema.load_state_dict(cast(ckpt["G_ema"], self.G_ema.state_dict()))
+            else:
+                self.G_ema.load_state_dict(effective_state(self.G))
+        ref = self.D.state_dict()
+        sn_buffers = {k for k in ref if k.endswith((".u", ".v")) and ".parametrizations." in k}
+        weights = {k: v for k, v in ckpt["D"].items() if k not in sn_buffers}
+        missing = sorted(set(ref) - sn_buffers - set(weights))
+        if missing:
+            raise ConfigError(f"--finetune-from {source}: its discriminator lacks {missing[:4]}; it was built for another model")
+        self.D.load_state_dict({**cast(weights, ref), **{k: ref[k] for k in sn_buffers}})
+        for mod in self.D.modules():
+            plist = getattr(mod, "parametrizations", None)
+            if plist is not None and "weight" in plist and isinstance(plist.weight[0], SpectralNorm):
+                plist.weight[0].reset(plist.weight.original, power_iterations=200)
+        self.step, self.wall_time = int(ckpt["step"]), float(ckpt.get("wall_time", 0.0))
+        self.history = list(ckpt.get("history", []))
+        self.lineage = list(ckpt.get("lineage", [])) + [{
+            "source": str(source), "step": int(ckpt["step"]),
+            "networks": {k: getattr(from_checkpoint_dict(ckpt["config"], where=f"{source}: config").model, k)
+                         for k in LEGACY_NETWORKS}}]
 
     def save(self, path=None):
         if self.rank != 0:
@@ -288,24 +304,13 @@ class Trainer:
     def write_log_and_plot(self):
         if self.rank != 0 or not self.history:
             return
-        log = self.out_dir / "log.csv"
-        tmp = log.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(self.history[0]))
-            w.writeheader()
-            w.writerows(self.history)
-        os.replace(tmp, log)
+        def write_csv(tmp):
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(self.history[0]))
+                w.writeheader()
+                w.writerows(self.history)
+        atomic_write(self.out_dir / "log.csv", write_csv)
         plot_losses(self.history, self.out_dir / "loss.png", title=f"{self.cfg.name}: GAN losses")
-
-
-def snapshot(ckpt, with_moments=False):
-    """Compact resumable snapshot: G, D, EMA weights in fp16, step, RNG state (optimiser optional)."""
-    half = lambda sd: None if sd is None else {k: (v.half() if v.is_floating_point() else v) for k, v in sd.items()}
-    out = {k: ckpt[k] for k in ("format", "config", "step", "wall_time", "rng", "dataset", "hardware", "history")}
-    out.update(format="actformer-snapshot-v1", G=half(ckpt["G"]), D=half(ckpt["D"]), G_ema=half(ckpt["G_ema"]))
-    out["opt_g"] = ckpt["opt_g"] if with_moments else None
-    out["opt_d"] = ckpt["opt_d"] if with_moments else None
-    return out
 
 
 def plot_losses(history, path, title="losses"):
@@ -350,31 +355,27 @@ def parse_args(argv=None):
     ap.add_argument("--resume", nargs="?", const="auto", help="resume from CKPT, or from OUT/last.pt when no path is given")
     ap.add_argument("--steps", type=int, help="train until this many generator steps in total (default: from epochs)")
     ap.add_argument("--out", help=f"run folder (default {RUNS_DIR}/<config name>)")
-    ap.add_argument("--bf16", dest="bf16", action="store_true", default=None, help="bf16 autocast (CPU AMX / CUDA)")
+    ap.add_argument("--bf16", dest="bf16", action="store_true", default=None, help="bf16 autocast where the hardware has bf16 (CUDA, CPU AVX-512 BF16 / AMX; fp32 elsewhere)")
     ap.add_argument("--no-bf16", dest="bf16", action="store_false")
     ap.add_argument("--threads", type=int, help="torch intra-op threads")
     ap.add_argument("--checkpoint-every", type=int)
     ap.add_argument("--batch-size", type=int)
     ap.add_argument("--seed", type=int)
     ap.add_argument("--augment", type=float, help="probability of each discriminator-input augmentation (0 = off)")
+    ap.add_argument("--scene-mirror", type=float, help="probability of mirroring a real scene left-right (0 = off)")
+    ap.add_argument("--scene-rotate", type=float, help="turn real scenes about the vertical by up to this many degrees")
+    ap.add_argument("--scene-speed", type=float, help="change real scenes' playback speed by up to this fraction (0.15)")
     ap.add_argument("--d-steps", type=int, help="discriminator steps per generator step (the paper: 4)")
     ap.add_argument("--networks", choices=["paper", "legacy"],
                     help="paper: the official code's networks (the configs' default); legacy: this project's first "
                          "networks (per-joint spectral norm, forward flow, unpadded final conv, PyTorch init). "
                          "A fresh run only: a resumed run keeps its checkpoint's networks")
+    ap.add_argument("--finetune-from", metavar="CKPT",
+                    help="start a new run from CKPT's weights (fresh optimisers and random streams, the step count goes on); "
+                         "with --networks the discriminator takes that form, the generator keeps CKPT's")
     ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
-
-
-def resolve_data_path(cfg, data_arg):
-    path = Path(data_arg or cfg.data)
-    if not data_arg and not path.is_absolute():
-        path = REPO_ROOT / path
-    if not path.exists():
-        raise FileNotFoundError(f"dataset {path} not found (config {cfg.name}: data={cfg.data!r}); "
-                                f"build it with: python -m actformer.data build NAME --out {path}")
-    return path
 
 
 def main(argv=None):
@@ -391,9 +392,14 @@ def main(argv=None):
             torch.cuda.set_device(local)
             device = f"cuda:{local}"
 
-    resume_ckpt = None
+    resume_ckpt = base_ckpt = None
     out_dir = Path(args.out) if args.out else None
-    if args.resume and args.resume != "auto":
+    if args.finetune_from and args.resume:
+        raise ConfigError("--finetune-from starts a new run from a checkpoint's weights and --resume continues a run: give one")
+    if args.finetune_from:
+        base_ckpt = load_checkpoint(args.finetune_from)
+        cfg = from_checkpoint_dict(base_ckpt["config"], where=f"{args.finetune_from}: config")
+    elif args.resume and args.resume != "auto":
         resume_ckpt = load_checkpoint(args.resume)
         cfg = from_checkpoint_dict(resume_ckpt["config"], where=f"{args.resume}: config")
     else:
@@ -409,10 +415,13 @@ def main(argv=None):
     # command-line settings win over the config, also over a resumed checkpoint's
     for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
                        ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment),
-                       ("d_steps", args.d_steps)):
+                       ("d_steps", args.d_steps), ("scene_mirror", args.scene_mirror),
+                       ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:
             setattr(cfg.train, key, value)
-    if args.networks is not None:
+    if args.networks is not None and base_ckpt is not None:
+        discriminator_networks(cfg.model, args.networks)
+    elif args.networks is not None:
         if resume_ckpt is not None:
             # cfg came from the checkpoint; the command line changes only cfg.train
             if (args.networks == "legacy") != all(getattr(cfg.model, k) == v for k, v in LEGACY_NETWORKS.items()):
@@ -425,19 +434,22 @@ def main(argv=None):
         torch.set_num_threads(cfg.train.threads)
 
     from .data.dataset import load_dataset
-    data_path = resolve_data_path(cfg, args.data or (resume_ckpt or {}).get("dataset", {}).get("path"))
+    data_path = resolve_data_path(cfg, args.data or (resume_ckpt or base_ckpt or {}).get("dataset", {}).get("path"))
     dataset = load_dataset(data_path)
-    if resume_ckpt is not None and resume_ckpt["dataset"]["sha256"] != dataset.sha256 and rank == 0:
+    known = resume_ckpt or base_ckpt
+    if known is not None and known["dataset"]["sha256"] != dataset.sha256 and rank == 0:
         print(f"[train] warning: dataset {data_path} differs from the one the checkpoint was trained on", file=sys.stderr)
     trainer = Trainer(cfg, dataset, out_dir, rank, world_size, device)
     if resume_ckpt is not None:
         trainer.load_state(resume_ckpt, source=args.resume)
+    elif base_ckpt is not None:
+        trainer.start_from_weights(base_ckpt, source=args.finetune_from)
     target = args.steps if args.steps is not None else total_cycles(cfg, trainer.feeder)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=1))
         print(f"[train] {cfg.name}: {Path(dataset.path).name} ({trainer.feeder.num_windows} windows), step {trainer.step} -> {target}, "
-              f"bf16={cfg.train.bf16}, world={world_size}, out={out_dir}", file=sys.stderr)
+              f"bf16={trainer.bf16}, world={world_size}, out={out_dir}", file=sys.stderr)
 
     stop = {"flag": False}
     def on_signal(signum, frame):

@@ -199,7 +199,7 @@ def test_export_with_smoothing_keeps_the_contract(exported, tmp_path):
 def test_export_fits_the_root_filter_to_the_training_data(exported, tmp_path):
     from conftest import make_dataset
     from actformer.data.dataset import load_dataset
-    from actformer.train import load_checkpoint
+    from actformer.checkpoint import load_checkpoint
     tmp, _ = exported
     ckpt = load_checkpoint(tmp / "run" / "last.pt")
     gen = E.inference_generator(ckpt)

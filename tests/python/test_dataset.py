@@ -186,5 +186,66 @@ def test_real_bandai_build(tmp_path):
 
 
 def test_unknown_dataset_name():
-    with pytest.raises(SystemExit):
+    with pytest.raises(ValueError, match="unknown dataset 'nope'"):
         build("nope")
+
+
+def _symmetric_lengths(data):
+    from actformer.skeleton import MIRROR_PERMUTATION
+    lengths = np.asarray(data.limb_lengths, dtype=np.float64)
+    return (lengths + lengths[MIRROR_PERMUTATION]) / 2
+
+
+def test_mirror_and_turn_keep_the_scene_a_scene(tiny_dataset):
+    """A mirrored scene is the mirror image of the joint positions (x negated, left and right
+    swapped); twice is the identity. A turn keeps every distance, heights and the partner distance."""
+    from actformer.data.feeder import mirror_scene, rotate_scene
+    from actformer.skeleton import MIRROR_PERMUTATION
+    data = load_dataset(tiny_dataset(persons=2))
+    m = np.asarray(data.takes[0].motion[:, :40], dtype=np.float64)        # (2, 40, 25, 3)
+    lengths = _symmetric_lengths(data)
+    pos, mpos = fk(m, lengths), fk(mirror_scene(m), lengths)
+    reflected = pos[:, :, MIRROR_PERMUTATION] * np.array([-1.0, 1.0, 1.0])
+    np.testing.assert_allclose(mpos, reflected, atol=1e-9)
+    np.testing.assert_allclose(mirror_scene(mirror_scene(m)), m)
+    turned = fk(rotate_scene(m, 0.7), lengths)
+    np.testing.assert_allclose(turned[..., 1], pos[..., 1], atol=1e-9)
+    partner = lambda p: np.linalg.norm(p[0, :, 0] - p[1, :, 0], axis=-1)
+    np.testing.assert_allclose(partner(turned), partner(pos), atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(turned[:, :, 7] - turned[:, :, 19], axis=-1),
+                               np.linalg.norm(pos[:, :, 7] - pos[:, :, 19], axis=-1), atol=1e-9)
+
+
+def test_speed_resampling_scales_velocity_and_keeps_unit_limbs():
+    from actformer.data.feeder import resample_time
+    rng = np.random.default_rng(0)
+    m = rng.normal(size=(2, 69, 25, 3))
+    m[:, :, 1:] /= np.linalg.norm(m[:, :, 1:], axis=-1, keepdims=True)
+    m[:, :, 0] = np.arange(69)[None, :, None] * np.array([0.01, 0.0, 0.02])   # a straight walk
+    out = resample_time(m, 60)                                                # 69 recorded frames in 60: 1.15x
+    np.testing.assert_allclose(np.linalg.norm(out[:, :, 1:], axis=-1), 1.0, atol=1e-9)
+    step = np.diff(out[0, :, 0], axis=0)
+    np.testing.assert_allclose(step, np.broadcast_to(np.array([0.01, 0.0, 0.02]) * 68 / 59, step.shape), atol=1e-12)
+    np.testing.assert_allclose(out[:, [0, -1]], m[:, [0, -1]], atol=1e-12)
+
+
+def test_feeder_scene_augmentation(tiny_dataset):
+    """Off, the feeder draws exactly the batches it drew before the option existed; on, every
+    window is still a valid scene (unit limbs, roots centred) and about the asked share is mirrored."""
+    from actformer.data.feeder import SceneAugment
+    data = load_dataset(tiny_dataset(persons=2, frames=120))
+    plain = Feeder(data, "train", frames=60, seed=1)
+    off = Feeder(data, "train", frames=60, seed=1, scene=SceneAugment())
+    a, b = plain.sample_batch(16, 5), off.sample_batch(16, 5)
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+    on = Feeder(data, "train", frames=60, seed=1, scene=SceneAugment(mirror=0.5, rotate=180, speed=0.15))
+    x, y = on.sample_batch(256, 5)
+    v = x.view(256, 2, 3, 25, 60).permute(0, 1, 4, 3, 2).numpy()             # (B, P, T, 25, 3)
+    np.testing.assert_allclose(np.linalg.norm(v[..., 1:, :], axis=-1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(v[:, :, :, 0, [0, 2]].mean(axis=(1, 2)), 0.0, atol=1e-5)
+    # synthetic persons stand side by side along x, person 0 on the left: a mirror puts it right
+    # (turns are up to 180 degrees, so look at the sign of the partner offset's x only without turns)
+    mir = Feeder(data, "train", frames=60, seed=1, scene=SceneAugment(mirror=0.5))
+    w = mir.sample_batch(256, 5)[0].view(256, 2, 3, 25, 60)
+    flipped = (w[:, 0, 0, 0].mean(-1) > w[:, 1, 0, 0].mean(-1)).float().mean().item()
+    assert 0.35 < flipped < 0.65

@@ -11,7 +11,7 @@ import torch
 from actformer import evaluate as ev
 from actformer import metrics
 from actformer import recognizer as rz
-from actformer.skeleton import NUM_JOINTS, PARENTS, fk, limb_lengths, to_canonical
+from actformer.skeleton import NUM_JOINTS, fk, limb_lengths
 
 torch.set_num_threads(1)
 

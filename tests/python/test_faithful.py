@@ -131,7 +131,7 @@ def test_ema_copy_of_a_fresh_generator_is_already_normalised():
     """The EMA generator starts from the eval-mode effective weights of a generator that has not
     run a training forward yet: its spectral norms must already be right there (a random u alone
     left the final LayerNorm's gain ~sqrt(dim) too large, and an early EMA's roots at tens of m)."""
-    from actformer.train import effective_state
+    from actformer.checkpoint import effective_state
     torch.manual_seed(0)
     g = Generator(ModelConfig(persons=2, num_classes=3))
     eff = effective_state(g)
@@ -197,7 +197,7 @@ def test_checkpoints_without_the_keys_load_as_legacy():
 
 
 def test_committed_snapshot_resumes_with_its_networks():
-    from actformer.train import load_checkpoint
+    from actformer.checkpoint import load_checkpoint
     ckpt = load_checkpoint(REPO / "checkpoints" / "cmu-2p.pt")
     cfg = from_checkpoint_dict(ckpt["config"])
     d, g = Discriminator(cfg.model), Generator(cfg.model)

@@ -42,10 +42,11 @@ def test_one_cycle_changes_both_nets(tiny_dataset, tmp_path):
     assert changed(e0, flat(tr.G_ema.state_dict()))
 
 
-@pytest.mark.parametrize("augment", [0.0, 0.5])
-def test_resume_is_bit_exact(tiny_dataset, tmp_path, augment):
+@pytest.mark.parametrize("train", [{"augment": 0.0}, {"augment": 0.5},
+                                   {"scene_mirror": 0.5, "scene_rotate": 30.0, "scene_speed": 0.15}])
+def test_resume_is_bit_exact(tiny_dataset, tmp_path, train):
     data = tiny_dataset(persons=2)
-    cfg = small_config(tmp_path, data, augment=augment)
+    cfg = small_config(tmp_path, data, **train)
     assert T.main(["--config", str(cfg), "--steps", "4", "--out", str(tmp_path / "a"), "--no-progress"]) == 0
     assert T.main(["--config", str(cfg), "--steps", "2", "--out", str(tmp_path / "b"), "--no-progress"]) == 0
     assert T.main(["--config", str(cfg), "--resume", "--steps", "4", "--out", str(tmp_path / "b"), "--no-progress"]) == 0
@@ -137,3 +138,51 @@ def test_augment_turns_and_shifts_whole_scenes_differentiably():
     assert 0.3 < changed.float().mean() < 1.0                        # some samples left as they are
     y.sum().backward()
     assert x.grad is not None and torch.isfinite(x.grad).all()
+
+
+def test_finetune_switches_the_discriminator_and_keeps_the_generator(tiny_dataset, tmp_path):
+    """A legacy run fine-tuned with the official discriminator: the generator (and its EMA) start
+    exactly from the source weights and keep the source's form, the discriminator takes the paper's
+    form with the source's raw weights and re-converged spectral norms, the step count goes on and
+    the lineage names the source."""
+    from actformer.config import LEGACY_NETWORKS, from_checkpoint_dict
+    from actformer.discriminator import Discriminator
+    from actformer.layers import raw_weight
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--networks", "legacy", "--steps", "2", "--out", str(tmp_path / "src"), "--no-progress"]) == 0
+    src = T.load_checkpoint(tmp_path / "src" / "last.pt")
+    out = tmp_path / "ft"
+    trainer_args = ["--config", str(cfg), "--finetune-from", str(tmp_path / "src" / "last.pt"), "--networks", "paper",
+                    "--out", str(out), "--no-progress"]
+    assert T.main(trainer_args + ["--steps", "2"]) == 0          # nothing to do: already at step 2
+    ft = T.load_checkpoint(out / "last.pt")
+    for key in ("G", "G_ema"):
+        for name, tensor in src[key].items():
+            assert torch.equal(tensor, ft[key][name]), f"{key}.{name} changed"
+    m = from_checkpoint_dict(ft["config"]).model
+    assert (m.d_spectral_norm, m.d_flow, m.d_final_pad) == ("layer", "backward", 1)
+    assert (m.g_final_norm_sn, m.init) == (LEGACY_NETWORKS["g_final_norm_sn"], LEGACY_NETWORKS["init"])
+    d = Discriminator(m)
+    d.load_state_dict({k: v.float() for k, v in ft["D"].items()})
+    conv = d.layers[0].conv
+    src_raw = src["D"]["layers.0.conv.parametrizations.weight.original"]
+    assert torch.equal(raw_weight(conv), src_raw.float())
+    stacked = src_raw.float().reshape(src_raw.shape[0], -1)
+    with torch.no_grad():
+        sigma = torch.linalg.matrix_norm(stacked, ord=2)
+        assert torch.allclose(conv.weight.reshape(stacked.shape), stacked / sigma, rtol=1e-2, atol=1e-5)
+    assert ft["step"] == 2 and ft["lineage"][0]["step"] == 2
+    assert ft["lineage"][0]["networks"]["d_spectral_norm"] == "joint"
+    assert T.main(trainer_args[:2] + trainer_args[6:] + ["--resume", "--steps", "3"]) == 0   # and it trains on
+    after = T.load_checkpoint(out / "last.pt")
+    assert after["step"] == 3 and len(after["history"]) == 3 and after["lineage"] == ft["lineage"]
+    key = "output_proj.parametrizations.weight.original"
+    assert not torch.equal(after["G"][key], src["G"][key])
+
+
+def test_finetune_and_resume_are_exclusive(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    with pytest.raises(T.ConfigError, match="--finetune-from"):
+        T.main(["--config", str(cfg), "--finetune-from", "x.pt", "--resume", "--steps", "1", "--no-progress"])

@@ -47,7 +47,10 @@ def main(argv=None):
     a = ap.parse_args(argv)
     from .dataset import build, load_dataset
     if a.cmd == "build":
-        out = build(a.name, a.src, a.out)
+        try:
+            out = build(a.name, a.src, a.out)
+        except ValueError as e:  # an unknown name, a bad source file: the message says which
+            sys.exit(f"error: {e}")
         print(summary(load_dataset(out)))
         print(f"wrote {out}")
         return

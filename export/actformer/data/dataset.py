@@ -307,7 +307,7 @@ BUILDERS = {"cmu-2p": build_cmu_2p, "bandai-1p": build_bandai_1p, "ntu120-2p": _
 
 def build(name, src=None, out=None):
     if name not in BUILDERS:
-        raise SystemExit(f"unknown dataset {name!r}; choose from {', '.join(BUILDERS)}")
+        raise ValueError(f"unknown dataset {name!r}; choose from {', '.join(BUILDERS)}")
     src = Path(src) if src else default_src()
     out = Path(out) if out else Path("datasets") / f"{name}.npz"
     return BUILDERS[name](src, out)
