@@ -12,7 +12,9 @@
  * shoulders, Hand → thumb). The rest pose is a T-pose facing +Z with the person's left on +X.
  */
 import * as THREE from 'three';
-import { jointOffset, sliceSample, type Motion, type Skeleton } from './skeleton';
+import {
+  JOINT_STYLES, jointKind, jointOffset, PERSON_COLOURS, restDirection, sliceSample, type Motion, type Skeleton,
+} from './skeleton';
 
 export interface ExportContext {
   modelId: string;
@@ -165,20 +167,9 @@ export interface Rig {
   local: Float64Array;
 }
 
-/** T-pose rest direction (unit, from the parent) of skeleton joint j, from its name. */
-export function restDirection(sk: Skeleton, j: number): THREE.Vector3 {
-  const n = sk.names[j].toLowerCase();
-  const sx = sk.side[j] === 'left' ? 1 : sk.side[j] === 'right' ? -1 : 0;
-  let d: [number, number, number];
-  if (sk.parents[j] < 0) d = [0, 1, 0];
-  else if (/hip/.test(n)) d = [sx, -0.35, 0];
-  else if (/knee|ankle/.test(n)) d = [0, -1, 0];
-  else if (/foot/.test(n)) d = [0, -0.2, 1];
-  else if (/thumb/.test(n)) d = [sx * 0.6, 0, 0.8];
-  else if (/shoulder|elbow|wrist|hand/.test(n) && sx !== 0) d = [sx, 0, 0];
-  else if (sx !== 0) d = [sx, 0, 0];
-  else d = [0, 1, 0];
-  return new THREE.Vector3(...d).normalize();
+/** T-pose rest direction (unit, from the parent) of skeleton joint j (src/skeleton.ts JOINT_STYLES). */
+function restVector(sk: Skeleton, j: number): THREE.Vector3 {
+  return new THREE.Vector3(...restDirection(sk, j));
 }
 
 /** Which child of a branching joint keeps the direct link (the rest get helpers). */
@@ -186,7 +177,7 @@ function primaryChild(sk: Skeleton, j: number): number {
   const ch = sk.children[j];
   const centre = ch.find((c) => sk.side[c] === 'center');
   if (centre !== undefined) return centre;
-  const tip = ch.find((c) => /tip/i.test(sk.names[c]));
+  const tip = ch.find((c) => jointKind(sk.names[c]) === 'tip');
   return tip ?? ch[0];
 }
 
@@ -197,22 +188,22 @@ export function buildRigHierarchy(sk: Skeleton, lengths: ArrayLike<number>): Rig
   const add = (j: RigJoint) => { rig.push(j); if (j.parent >= 0) rig[j.parent].children.push(rig.length - 1); return rig.length - 1; };
   const visit = (j: number, rigParent: number) => {
     const p = sk.parents[j];
-    const offset = p < 0 ? new THREE.Vector3() : restDirection(sk, j).multiplyScalar(lengths[j]);
+    const offset = p < 0 ? new THREE.Vector3() : restVector(sk, j).multiplyScalar(lengths[j]);
     const me = add({
       name: sk.names[j], parent: rigParent, joint: j, helper: false, offset, children: [],
-      aims: -1, restDir: restDirection(sk, j),
+      aims: -1, restDir: restVector(sk, j),
     });
     rigOf[j] = me;
     const kids = sk.children[j];
     if (kids.length === 0) return;
     const primary = primaryChild(sk, j);
-    if (p >= 0) { rig[me].aims = primary; rig[me].restDir = restDirection(sk, primary); }
+    if (p >= 0) { rig[me].aims = primary; rig[me].restDir = restVector(sk, primary); }
     visit(primary, me);
     for (const c of kids) {
       if (c === primary) continue;
       const h = add({
         name: `${sk.names[j]}_to_${sk.names[c]}`, parent: me, joint: j, helper: true,
-        offset: new THREE.Vector3(), children: [], aims: c, restDir: restDirection(sk, c),
+        offset: new THREE.Vector3(), children: [], aims: c, restDir: restVector(sk, c),
       });
       visit(c, h);
     }
@@ -371,7 +362,7 @@ export function motionToBvh(motion: Motion, sk: Skeleton, person: number, sample
 // glTF binary
 
 export interface GlbOptions {
-  colours?: string[];
+  colours?: readonly string[];
   limbLengths?: ArrayLike<number>;
   /** Person indices to include (default all). */
   persons?: number[];
@@ -379,7 +370,7 @@ export interface GlbOptions {
 
 /** Scene with one skinned, animated figure per person, plus the animation clip. */
 export function buildAnimatedScene(motion: Motion, sk: Skeleton, sample = 0, opts: GlbOptions = {}): { scene: THREE.Scene; clip: THREE.AnimationClip } {
-  const colours = opts.colours ?? ['#3d8bfd', '#ff8c42', '#2fbf71', '#b07cff', '#f2c230'];
+  const colours = opts.colours ?? PERSON_COLOURS;
   const scene = new THREE.Scene();
   scene.name = 'ActFormer';
   const tracks: THREE.KeyframeTrack[] = [];
@@ -445,8 +436,7 @@ function figureGeometry(rig: Rig, bones: THREE.Bone[]): THREE.BufferGeometry {
   const up = new THREE.Vector3(0, 1, 0);
   rig.joints.forEach((rj, r) => {
     if (rj.helper) return;
-    const name = rj.name.toLowerCase();
-    const rad = name === 'head' ? 0.1 : /tip|thumb/.test(name) ? 0.012 : /hand|wrist/.test(name) ? 0.028 : /spine|hip/.test(name) ? 0.05 : 0.04;
+    const rad = JOINT_STYLES[jointKind(rj.name)].glbJoint;
     m.compose(world[r], q.identity(), s.set(rad, rad, rad));
     push(new THREE.SphereGeometry(1, 12, 8), m, r);
   });
@@ -457,8 +447,7 @@ function figureGeometry(rig: Rig, bones: THREE.Bone[]): THREE.BufferGeometry {
     const d = new THREE.Vector3().subVectors(to, from);
     const len = d.length();
     if (len < 1e-6) return;
-    const name = rj.name.toLowerCase();
-    const rad = /tip|thumb/.test(name) ? 0.01 : /spine|neck|head/.test(name) ? 0.045 : 0.028;
+    const rad = JOINT_STYLES[jointKind(rj.name)].glbLimb;
     q.setFromUnitVectors(up, d.normalize());
     m.compose(from, q, s.set(rad, len, rad));
     push(new THREE.CylinderGeometry(1, 1, 1, 10, 1, false).translate(0, 0.5, 0), m, rj.parent);

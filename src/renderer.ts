@@ -8,15 +8,14 @@
  */
 import * as THREE from 'three';
 import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
-import { jointOffset, type Motion, type Skeleton } from './skeleton';
+import { jointOffset, jointStyle, PERSON_COLOURS, type Motion, type Skeleton } from './skeleton';
 
 /** Distinct person colours (colour-blind friendly order): blue, orange, green, purple, yellow. */
-export const PERSON_COLOURS = ['#3d8bfd', '#ff8c42', '#2fbf71', '#b07cff', '#f2c230'];
 
 export interface RendererOptions {
   /** Element receiving seed labels for variations (absolutely positioned children). */
   labelLayer?: HTMLElement;
-  colours?: string[];
+  colours?: readonly string[];
   /** Draw shadows (default true). */
   shadows?: boolean;
 }
@@ -402,24 +401,11 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
       this.jointRadius = new Float32Array(J);
       this.limbRadius = new Float32Array(J);
     }
-    sk.names.forEach((name, j) => {
-      const n = name.toLowerCase();
-      let jr = 0.042, lr = 0.032;
-      if (n === 'head') { jr = 0.105; lr = 0.045; }
-      else if (/neck/.test(n)) { jr = 0.045; lr = 0.045; }
-      else if (/spine/.test(n)) { jr = 0.06; lr = 0.058; }
-      else if (/hip/.test(n)) { jr = 0.055; lr = 0.05; }
-      else if (/tip|thumb/.test(n)) { jr = 0.014; lr = 0.012; }
-      else if (/hand/.test(n)) { jr = 0.03; lr = 0.022; }
-      else if (/wrist/.test(n)) { jr = 0.03; lr = 0.026; }
-      else if (/foot/.test(n)) { jr = 0.035; lr = 0.03; }
-      else if (/ankle/.test(n)) { jr = 0.038; lr = 0.033; }
-      else if (/knee/.test(n)) { jr = 0.048; lr = 0.045; }
-      else if (/shoulder/.test(n)) { jr = 0.05; lr = 0.04; }
-      else if (/elbow/.test(n)) { jr = 0.04; lr = 0.035; }
-      this.jointRadius[j] = jr;
-      this.limbRadius[j] = lr;
-    });
+    for (let j = 0; j < J; j++) {
+      const style = jointStyle(sk, j);
+      this.jointRadius[j] = style.viewJoint;
+      this.limbRadius[j] = style.viewLimb;
+    }
   }
 
   private computeLayout(m: Motion): Layout {

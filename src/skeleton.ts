@@ -73,6 +73,77 @@ export function skeletonFromMeta(joints?: JointMeta[]): Skeleton {
 
 export const NTU_SKELETON: Skeleton = skeletonFromMeta();
 
+/** Colours of persons 1, 2, … in the view and in the GLB export (cycled beyond five). */
+export const PERSON_COLOURS: readonly string[] = ['#3d8bfd', '#ff8c42', '#2fbf71', '#b07cff', '#f2c230'];
+
+/** What a joint is, from its name: every drawing and rig value below is looked up by kind. */
+export type JointKind =
+  | 'head' | 'neck' | 'spine' | 'hip' | 'tip' | 'thumb' | 'hand' | 'wrist'
+  | 'foot' | 'ankle' | 'knee' | 'shoulder' | 'elbow' | 'other';
+
+// First match wins: SpineShoulder is spine, HandTipLeft a tip; rig helpers named
+// "<Parent>_to_<Child>" take the kind of the first part that matches.
+const KIND_PATTERNS: ReadonlyArray<readonly [JointKind, RegExp]> = [
+  ['neck', /neck/], ['spine', /spine/], ['hip', /hip/], ['tip', /tip/], ['thumb', /thumb/],
+  ['hand', /hand/], ['wrist', /wrist/], ['foot', /foot/], ['ankle', /ankle/], ['knee', /knee/],
+  ['shoulder', /shoulder/], ['elbow', /elbow/],
+];
+
+export function jointKind(name: string): JointKind {
+  const n = name.toLowerCase();
+  if (n === 'head') return 'head';
+  return KIND_PATTERNS.find(([, re]) => re.test(n))?.[0] ?? 'other';
+}
+
+/**
+ * Per kind: the view's joint sphere and limb radius, the GLB figure's joint sphere and limb
+ * radius (metres, the limb is the one ending at the joint), and the T-pose rest direction from
+ * the parent used by the BVH/GLB rig, with x = +1 on the left side and −1 on the right
+ * (`sided`: only off-centre joints point sideways, centre ones point up).
+ */
+export interface JointStyle {
+  viewJoint: number; viewLimb: number;
+  glbJoint: number; glbLimb: number;
+  rest: readonly [number, number, number];
+  sided?: boolean;
+}
+
+const UP = [0, 1, 0] as const;
+const SIDEWAYS = [1, 0, 0] as const;
+
+export const JOINT_STYLES: Readonly<Record<JointKind, JointStyle>> = {
+  head: { viewJoint: 0.105, viewLimb: 0.045, glbJoint: 0.1, glbLimb: 0.045, rest: UP },
+  neck: { viewJoint: 0.045, viewLimb: 0.045, glbJoint: 0.04, glbLimb: 0.045, rest: UP },
+  spine: { viewJoint: 0.06, viewLimb: 0.058, glbJoint: 0.05, glbLimb: 0.045, rest: UP },
+  hip: { viewJoint: 0.055, viewLimb: 0.05, glbJoint: 0.05, glbLimb: 0.028, rest: [1, -0.35, 0] },
+  tip: { viewJoint: 0.014, viewLimb: 0.012, glbJoint: 0.012, glbLimb: 0.01, rest: SIDEWAYS, sided: true },
+  thumb: { viewJoint: 0.014, viewLimb: 0.012, glbJoint: 0.012, glbLimb: 0.01, rest: [0.6, 0, 0.8] },
+  hand: { viewJoint: 0.03, viewLimb: 0.022, glbJoint: 0.028, glbLimb: 0.028, rest: SIDEWAYS, sided: true },
+  wrist: { viewJoint: 0.03, viewLimb: 0.026, glbJoint: 0.028, glbLimb: 0.028, rest: SIDEWAYS, sided: true },
+  foot: { viewJoint: 0.035, viewLimb: 0.03, glbJoint: 0.04, glbLimb: 0.028, rest: [0, -0.2, 1] },
+  ankle: { viewJoint: 0.038, viewLimb: 0.033, glbJoint: 0.04, glbLimb: 0.028, rest: [0, -1, 0] },
+  knee: { viewJoint: 0.048, viewLimb: 0.045, glbJoint: 0.04, glbLimb: 0.028, rest: [0, -1, 0] },
+  shoulder: { viewJoint: 0.05, viewLimb: 0.04, glbJoint: 0.04, glbLimb: 0.028, rest: SIDEWAYS, sided: true },
+  elbow: { viewJoint: 0.04, viewLimb: 0.035, glbJoint: 0.04, glbLimb: 0.028, rest: SIDEWAYS, sided: true },
+  other: { viewJoint: 0.042, viewLimb: 0.032, glbJoint: 0.04, glbLimb: 0.028, rest: SIDEWAYS, sided: true },
+};
+
+/** The style of joint j of a skeleton. */
+export function jointStyle(sk: Pick<Skeleton, 'names'>, j: number): JointStyle {
+  return JOINT_STYLES[jointKind(sk.names[j])];
+}
+
+/** T-pose rest direction (unit, from the parent) of joint j: up for the root. */
+export function restDirection(sk: Skeleton, j: number): [number, number, number] {
+  if (sk.parents[j] < 0) return [0, 1, 0];
+  const sx = sk.side[j] === 'left' ? 1 : sk.side[j] === 'right' ? -1 : 0;
+  const style = jointStyle(sk, j);
+  if (style.sided && sx === 0) return [0, 1, 0];
+  const [x, y, z] = style.rest;
+  const n = Math.hypot(x * sx, y, z);
+  return [(x * sx) / n, y / n, z / n];
+}
+
 /**
  * Motion of a batch: joints [B, P, T, J, 3] (float32, metres, Y up), as the model outputs it.
  */

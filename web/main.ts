@@ -14,7 +14,8 @@ import {
 } from '../src/model';
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
-import { MotionRenderer, PERSON_COLOURS, webglAvailable, WebGLUnavailableError } from '../src/renderer';
+import { MotionRenderer, webglAvailable, WebGLUnavailableError } from '../src/renderer';
+import { PERSON_COLOURS } from '../src/skeleton';
 import { readParams, resolveBackend, writeParams, type AppState } from '../src/state';
 import { getOrt, numThreads, probeWebGPU, warmUp } from './ort';
 

@@ -6,7 +6,7 @@
  * ORT at those bundled files. `warmUp()` opens a tiny session at page start so the .wasm
  * download + compile run in parallel with the model download.
  */
-import type { Backend, OrtModule } from '../src/model';
+import { hasWebGPU, type Backend, type OrtModule } from '../src/model';
 import jsepWasmUrl from 'onnxruntime-web/ort-wasm-simd-threaded.jsep.wasm?url';
 import wasmOnlyUrl from 'onnxruntime-web/ort-wasm-simd-threaded.wasm?url';
 
@@ -64,16 +64,8 @@ export function warmUp(backend: Backend): { started: Promise<void>; done: Promis
 }
 
 let adapterProbe: Promise<boolean> | null = null;
-/** Does this browser give a WebGPU adapter? (cached) */
+/** Does this browser give a WebGPU adapter? (src/model.ts hasWebGPU, asked once) */
 export function probeWebGPU(): Promise<boolean> {
-  adapterProbe ??= (async () => {
-    const gpu = (navigator as Navigator & { gpu?: { requestAdapter(): Promise<unknown> } }).gpu;
-    if (!gpu) return false;
-    try {
-      return (await gpu.requestAdapter()) != null;
-    } catch {
-      return false;
-    }
-  })();
+  adapterProbe ??= hasWebGPU();
   return adapterProbe;
 }

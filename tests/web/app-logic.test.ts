@@ -3,7 +3,9 @@ import { createHash } from 'node:crypto';
 import { describe, expect, it } from 'vitest';
 import { Player } from '../../src/player';
 import { sha256js } from '../../src/sha256';
-import { NTU_PARENTS, NTU_SKELETON, skeletonFromMeta } from '../../src/skeleton';
+import {
+  JOINT_STYLES, jointKind, NTU_PARENTS, NTU_SKELETON, PERSON_COLOURS, restDirection, skeletonFromMeta,
+} from '../../src/skeleton';
 import {
   readParams, resolveAction, resolveBackend, resolveModel, resolveSeed, resolveVariations, writeParams, type AppState,
 } from '../../src/state';
@@ -112,5 +114,58 @@ describe('sha256 (pure-JS fallback for non-secure contexts)', () => {
     const data = new Uint8Array(n).map((_, i) => (i * 31 + 7) & 255);
     const hex = Buffer.from(sha256js(data)).toString('hex');
     expect(hex).toBe(createHash('sha256').update(data).digest('hex'));
+  });
+});
+
+describe('one skeleton table', () => {
+  // The values as the renderer and the exporters computed them from joint names before the
+  // table existed: the table must reproduce them for every NTU joint and rig helper.
+  const before = (name: string) => {
+    const n = name.toLowerCase();
+    let jr = 0.042, lr = 0.032;
+    if (n === 'head') { jr = 0.105; lr = 0.045; } else if (/neck/.test(n)) { jr = 0.045; lr = 0.045; }
+    else if (/spine/.test(n)) { jr = 0.06; lr = 0.058; } else if (/hip/.test(n)) { jr = 0.055; lr = 0.05; }
+    else if (/tip|thumb/.test(n)) { jr = 0.014; lr = 0.012; } else if (/hand/.test(n)) { jr = 0.03; lr = 0.022; }
+    else if (/wrist/.test(n)) { jr = 0.03; lr = 0.026; } else if (/foot/.test(n)) { jr = 0.035; lr = 0.03; }
+    else if (/ankle/.test(n)) { jr = 0.038; lr = 0.033; } else if (/knee/.test(n)) { jr = 0.048; lr = 0.045; }
+    else if (/shoulder/.test(n)) { jr = 0.05; lr = 0.04; } else if (/elbow/.test(n)) { jr = 0.04; lr = 0.035; }
+    const glbJoint = n === 'head' ? 0.1 : /tip|thumb/.test(n) ? 0.012 : /hand|wrist/.test(n) ? 0.028 : /spine|hip/.test(n) ? 0.05 : 0.04;
+    const glbLimb = /tip|thumb/.test(n) ? 0.01 : /spine|neck|head/.test(n) ? 0.045 : 0.028;
+    return { viewJoint: jr, viewLimb: lr, glbJoint, glbLimb };
+  };
+  const restBefore = (j: number): number[] => {
+    const sk = NTU_SKELETON, n = sk.names[j].toLowerCase();
+    const sx = sk.side[j] === 'left' ? 1 : sk.side[j] === 'right' ? -1 : 0;
+    let d: number[];
+    if (sk.parents[j] < 0) d = [0, 1, 0];
+    else if (/hip/.test(n)) d = [sx, -0.35, 0];
+    else if (/knee|ankle/.test(n)) d = [0, -1, 0];
+    else if (/foot/.test(n)) d = [0, -0.2, 1];
+    else if (/thumb/.test(n)) d = [sx * 0.6, 0, 0.8];
+    else if (/shoulder|elbow|wrist|hand/.test(n) && sx !== 0) d = [sx, 0, 0];
+    else if (sx !== 0) d = [sx, 0, 0];
+    else d = [0, 1, 0];
+    const len = Math.hypot(...d);
+    return d.map((v) => v / len);
+  };
+  const helpers = ['SpineBase_to_HipLeft', 'SpineShoulder_to_ShoulderRight', 'HandLeft_to_ThumbLeft'];
+
+  it('gives every NTU joint and rig helper the radii and rest direction it had', () => {
+    for (const name of [...NTU_SKELETON.names, ...helpers]) {
+      const s = JOINT_STYLES[jointKind(name)];
+      expect({ viewJoint: s.viewJoint, viewLimb: s.viewLimb, glbJoint: s.glbJoint, glbLimb: s.glbLimb }, name).toEqual(before(name));
+    }
+    NTU_SKELETON.names.forEach((name, j) => {
+      const got = restDirection(NTU_SKELETON, j);
+      restBefore(j).forEach((v, k) => expect(got[k], `${name}[${k}]`).toBeCloseTo(v, 12));
+    });
+  });
+
+  it('mirrors left and right rest directions, and knows five person colours', () => {
+    const left = NTU_SKELETON.names.indexOf('ThumbLeft'), right = NTU_SKELETON.names.indexOf('ThumbRight');
+    const [lx, ly, lz] = restDirection(NTU_SKELETON, left), [rx, ry, rz] = restDirection(NTU_SKELETON, right);
+    expect([lx, ly, lz]).toEqual([-rx, ry, rz]);
+    expect(lx).toBeGreaterThan(0);
+    expect(new Set(PERSON_COLOURS).size).toBe(5);
   });
 });
