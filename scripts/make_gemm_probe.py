@@ -1,7 +1,8 @@
 """Writes scripts/gemm-probe.onnx for `npm run bench`: the generator's GEMM shapes alone (weights
 as inputs), to measure the WASM-vs-native ratio of the matrix products themselves."""
 import onnx
-from onnx import helper, TensorProto
+from onnx import TensorProto, helper
+
 # chain of 8 MatMuls alternating [M,200]@[200,600] and [M,600]@[600,200]: the generator's GEMM shapes
 a = helper.make_tensor_value_info("x", TensorProto.FLOAT, ["M", 200])
 w1 = helper.make_tensor_value_info("w1", TensorProto.FLOAT, [200, 600])

@@ -9,11 +9,11 @@ import argparse
 import numpy as np
 import torch
 
+from actformer.checkpoint import generator_from_checkpoint, load_checkpoint
 from actformer.config import from_checkpoint_dict
 from actformer.data.feeder import Feeder
 from actformer.discriminator import Discriminator
 from actformer.generator import motion_to_channels
-from actformer.checkpoint import generator_from_checkpoint, load_checkpoint
 
 
 def partner_offset(x):

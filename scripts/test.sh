@@ -13,7 +13,7 @@ step "Python environment (.venv, torch, the actformer package)"
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
-if ! .venv/bin/python -c "import actformer, torch, onnxruntime, pytest, hypothesis" 2>/dev/null; then
+if ! .venv/bin/python -c "import actformer, torch, onnxruntime, pytest, hypothesis" 2>/dev/null || [ ! -x .venv/bin/ruff ]; then
   .venv/bin/pip install -q --upgrade pip
   .venv/bin/pip install -q -e "export[test]"
 fi
@@ -32,6 +32,10 @@ if [ "$browser" = 1 ] && ! command -v chromium >/dev/null 2>&1; then
     sudo apt-get update -q && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium
   fi
 fi
+
+step "lint (ruff for Python; biome and tsc for TypeScript)"
+.venv/bin/ruff check
+npm run lint
 
 step "pytest (Python: networks, training, data, evaluation, export contract)"
 .venv/bin/python -m pytest tests/python -q -p no:cacheprovider

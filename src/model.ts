@@ -394,7 +394,7 @@ export class ActFormerModel {
     const runMs = now() - t0;
     const out = results.joints ?? results[this.session.outputNames[0]];
     const want = [batch, P, T, J, 3];
-    if (!out || out.dims.length !== 5 || out.dims.some((d, i) => Number(d) !== want[i])) {
+    if (out?.dims.length !== 5 || out.dims.some((d, i) => Number(d) !== want[i])) {
       throw new Error(`model output "joints" has shape [${out?.dims.join(', ')}], expected [${want.join(', ')}]`);
     }
     // Copy out of ORT's buffers (WebGPU tensors must be downloaded; WASM views may be reused).

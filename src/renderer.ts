@@ -212,7 +212,7 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
   setHighlight(sample: number): void {
     this.highlighted = sample;
     this.applyColours();
-    this.labels.forEach((l, i) => l.classList.toggle('active', i === sample));
+    this.labels.forEach((l, i) => { l.classList.toggle('active', i === sample); });
   }
 
   /** Pose all figures at a fractional frame (linear interpolation between neighbouring frames). */
@@ -369,7 +369,7 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     this.joints.geometry.dispose();
     this.limbs.geometry.dispose();
     (this.joints.material as THREE.Material).dispose();
-    this.labels.forEach((l) => l.remove());
+    for (const l of this.labels) l.remove();
     this.renderer.dispose();
   }
 
@@ -526,7 +526,7 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     if (!this.labelLayer) return;
     const same = texts.length === this.labelTexts.length && texts.every((t, i) => t === this.labelTexts[i]);
     if (!same) {
-      this.labels.forEach((l) => l.remove());
+      for (const l of this.labels) l.remove();
       this.labels = texts.map((t, i) => {
         const el = document.createElement('div');
         el.className = 'figure-label';

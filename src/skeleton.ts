@@ -47,7 +47,7 @@ export interface Skeleton {
 
 /** Build a Skeleton from the metadata's `joints` list (falls back to NTU-25 when absent). */
 export function skeletonFromMeta(joints?: JointMeta[]): Skeleton {
-  const list: JointMeta[] = joints && joints.length
+  const list: JointMeta[] = joints?.length
     ? [...joints].sort((a, b) => a.index - b.index)
     : NTU_JOINT_NAMES.map((name, index) => ({ index, name, parent: NTU_PARENTS[index] }));
   list.forEach((j, i) => {

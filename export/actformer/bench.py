@@ -145,7 +145,9 @@ def bench_infer(args):
     """Time per sample at B=1 and B=8: onnxruntime (Python, CPU) on the exported file (and its fp16
     variant when there is one) against the PyTorch generator, same thread count, one run."""
     import os
+
     import onnxruntime as ort
+
     from .sampling import load_sampler
     threads = args.threads or torch.get_num_threads()
     torch.set_num_threads(threads)

@@ -176,8 +176,8 @@ def test_smoothing_filter_rows_and_effect():
 
 
 def test_export_with_smoothing_keeps_the_contract(exported, tmp_path):
-    from actformer.sampling import load_sampler
     from actformer.metrics import motion_statistics
+    from actformer.sampling import load_sampler
     tmp, _ = exported
     meta = E.export(tmp / "run" / "last.pt", tmp_path / "models" / "tiny", fixtures_dir=tmp_path / "fixtures",
                     quiet=True, smooth_root=2.0, fp16=False)
@@ -198,8 +198,9 @@ def test_export_with_smoothing_keeps_the_contract(exported, tmp_path):
 
 def test_export_fits_the_root_filter_to_the_training_data(exported, tmp_path):
     from conftest import make_dataset
-    from actformer.data.dataset import load_dataset
+
     from actformer.checkpoint import load_checkpoint
+    from actformer.data.dataset import load_dataset
     tmp, _ = exported
     ckpt = load_checkpoint(tmp / "run" / "last.pt")
     gen = E.inference_generator(ckpt)

@@ -9,9 +9,9 @@ import torch
 
 from actformer.config import ConfigError, ModelConfig, from_dict, load_config
 from actformer.discriminator import Discriminator
-from actformer.generator import Generator, motion_to_channels, channels_to_motion, rotation_6d_to_matrix
+from actformer.generator import Generator, channels_to_motion, motion_to_channels, rotation_6d_to_matrix
 from actformer.gp import gp_covariance, gp_sqrt_factors
-from actformer.graph import ntu_pyramid, hop_kernel
+from actformer.graph import hop_kernel, ntu_pyramid
 from actformer.summary import count
 
 

@@ -157,7 +157,7 @@ describe('one skeleton table', () => {
     }
     NTU_SKELETON.names.forEach((name, j) => {
       const got = restDirection(NTU_SKELETON, j);
-      restBefore(j).forEach((v, k) => expect(got[k], `${name}[${k}]`).toBeCloseTo(v, 12));
+      restBefore(j).forEach((v, k) => { expect(got[k], `${name}[${k}]`).toBeCloseTo(v, 12); });
     });
   });
 

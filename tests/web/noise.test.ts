@@ -64,7 +64,7 @@ describe('tests/fixtures/noise-golden.json (written by the Python export)', () =
       if (c.uint32) expect(uint32Stream(c.seed, c.uint32.length), `seed ${c.seed} uint32`).toEqual(c.uint32);
       if (c.normals) {
         const got = normals(c.seed, c.normals.length);
-        c.normals.forEach((v, i) => expect(Math.abs(got[i] - v), `seed ${c.seed} normal ${i}`).toBeLessThanOrEqual(1e-7));
+        c.normals.forEach((v, i) => { expect(Math.abs(got[i] - v), `seed ${c.seed} normal ${i}`).toBeLessThanOrEqual(1e-7); });
       }
     }
   });
@@ -75,7 +75,7 @@ describe('tests/fixtures/noise-golden.json (written by the Python export)', () =
     const got = seededNoise(bc.seed, bc.batch, bc.latent_size, bc.frames);
     const want = bc.noise.flat(2);
     expect(got.length).toBe(want.length);
-    want.forEach((v, i) => expect(Math.abs(got[i] - v), `value ${i}`).toBeLessThanOrEqual(1e-7));
+    want.forEach((v, i) => { expect(Math.abs(got[i] - v), `value ${i}`).toBeLessThanOrEqual(1e-7); });
   });
   it.runIf(!present)('is not there yet (skipped until `python -m actformer.export` writes it)', () => {
     console.warn(`noise golden fixture missing: ${path}`);
