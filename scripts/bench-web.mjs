@@ -83,10 +83,14 @@ async function warmUp(run) {
   for (let i = 0; i < 3 || performance.now() < until; i++) await run();
 }
 
-/** The generator's matrix products alone (scripts/gemm-probe.onnx, written by
- * scripts/make_gemm_probe.py): how close WASM SIMD gets to native on pure GEMM bounds the ratio. */
+/** The generator's matrix products alone (built here by scripts/diagnostics/make_gemm_probe.py):
+ * how close WASM SIMD gets to native on pure GEMM bounds the ratio. */
 async function gemmProbe(ortWeb, ortNode) {
-  const bytes = readFileSync(join(ROOT, 'scripts/gemm-probe.onnx'));
+  const dir = mkdtempSync(join(tmpdir(), 'actformer-gemm-'));
+  const file = join(dir, 'gemm-probe.onnx');
+  execFileSync(join(ROOT, '.venv/bin/python'), [join(ROOT, 'scripts/diagnostics/make_gemm_probe.py'), file], { stdio: 'inherit' });
+  const bytes = readFileSync(file);
+  rmSync(dir, { recursive: true, force: true });
   const rand = (n) => Float32Array.from({ length: n }, (_, i) => Math.sin(i * 12.9898) * 0.05);
   const rows = [];
   for (const M of [122, 976]) { // one sample's tokens (P=2: 2 x 61), and B = 8

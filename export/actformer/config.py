@@ -22,7 +22,7 @@ class ModelConfig:
     depth: int = 2              # pairs of (I-Former, T-Former) blocks
     num_heads: int = 8
     mlp_ratio: float = 2.0
-    out_normalize: str = "skeleton"   # skeleton | smpl | none
+    out_normalize: str = "skeleton"   # skeleton (unit limbs, the canonical form) | none (raw head output)
     spectral_norm_g: bool = True
     spectral_norm_d: bool = True
     gp_scale: float = 100.0     # s_c = gp_scale * (c + 1) / Z
@@ -43,6 +43,10 @@ LEGACY_NETWORKS = {"d_spectral_norm": "joint", "d_flow": "forward", "d_final_pad
 # The keys that shape only the discriminator: a fine-tune may change them (D re-adapts), while the
 # generator's must stay as its weights were trained.
 DISCRIMINATOR_KEYS = ("d_spectral_norm", "d_flow", "d_final_pad")
+
+
+# Train keys that older checkpoints carry and nothing reads any more.
+REMOVED_TRAIN_KEYS = ("log_every",)
 
 
 @dataclass
@@ -68,7 +72,6 @@ class TrainConfig:
     scene_rotate: float = 0.0
     scene_speed: float = 0.0
     checkpoint_every: int = 200  # cycles
-    log_every: int = 10
     seed: int = 0
     threads: int = 0            # 0 = torch default
 
@@ -118,7 +121,7 @@ def validate(cfg: Config):
         (m.embed_dim % m.num_heads == 0, f"model.embed_dim ({m.embed_dim}) must be divisible by model.num_heads ({m.num_heads})"),
         (m.embed_dim % 2 == 0, "model.embed_dim must be even (half temporal, half per-person positional channels)"),
         (m.depth >= 1, "model.depth must be >= 1"),
-        (m.out_normalize in ("skeleton", "smpl", "none"), f"model.out_normalize must be skeleton|smpl|none, got {m.out_normalize!r}"),
+        (m.out_normalize in ("skeleton", "none"), f"model.out_normalize must be skeleton|none, got {m.out_normalize!r}"),
         (m.num_joints == 25, "model.num_joints must be 25 (the canonical NTU-25 skeleton)"),
         (m.d_spectral_norm in ("layer", "joint"), f"model.d_spectral_norm must be layer|joint, got {m.d_spectral_norm!r}"),
         (m.d_flow in ("backward", "forward"), f"model.d_flow must be backward|forward, got {m.d_flow!r}"),
@@ -161,6 +164,8 @@ def from_checkpoint_dict(values, where="checkpoint: config"):
     the checkpoint was trained with (LEGACY_NETWORKS), not today's defaults."""
     if isinstance(values, dict) and isinstance(values.get("model"), dict):
         values = {**values, "model": {**LEGACY_NETWORKS, **values["model"]}}
+    if isinstance(values, dict) and isinstance(values.get("train"), dict):  # keys removed since, never read
+        values = {**values, "train": {k: v for k, v in values["train"].items() if k not in REMOVED_TRAIN_KEYS}}
     return from_dict(values, where=where)
 
 

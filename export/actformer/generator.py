@@ -66,14 +66,6 @@ def normalize_skeleton(out):
     return torch.cat([out[..., :1, :], limbs], dim=-2)
 
 
-def rotation_6d_to_matrix(d6):
-    """Gram-Schmidt on two 3-vectors -> rotation matrix (Zhou et al. 2019), for out_normalize='smpl'."""
-    a1, a2 = d6[..., :3], d6[..., 3:]
-    b1 = F.normalize(a1, dim=-1)
-    b2 = F.normalize(a2 - (b1 * a2).sum(-1, keepdim=True) * b1, dim=-1)
-    return torch.stack([b1, b2, torch.cross(b1, b2, dim=-1)], dim=-2)
-
-
 class Generator(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -95,7 +87,7 @@ class Generator(nn.Module):
         # The official code spectrally normalises this LayerNorm: its gain vector is divided by its
         # norm, so the head starts with small pre-tanh activations (std ~0.05 instead of ~0.65).
         self.norm = spectral_norm(nn.LayerNorm(d, eps=1e-6), enabled=sn and cfg.g_final_norm_sn)
-        out_dim = {"skeleton": 3 * cfg.num_joints, "none": 3 * cfg.num_joints, "smpl": 3 + 6 * cfg.num_joints}[cfg.out_normalize]
+        out_dim = 3 * cfg.num_joints
         self.output_proj = _linear(d, out_dim, sn)
         if cfg.init == "paper":
             paper_init_(self)
@@ -140,8 +132,6 @@ class Generator(nn.Module):
             else:            # each person's frames attend over time
                 x = block(x.reshape(b * p, t + 1, d)).view(b, p, t + 1, d)
         out = self.output_proj(self.norm(x[:, :, 1:]))                # class token dropped
-        if cfg.out_normalize == "smpl":
-            return out  # [B, P, T, 3 + 6V]: root translation + 6D rotations (see rotation_6d_to_matrix)
         out = out.view(b, p, t, cfg.num_joints, 3)
         return normalize_skeleton(out) if cfg.out_normalize == "skeleton" else out
 

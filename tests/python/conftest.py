@@ -1,9 +1,14 @@
-"""Shared test helpers: small synthetic datasets in the real file format, one CPU thread."""
+"""Shared test helpers: small synthetic datasets in the real file format, one CPU thread.
+Helper modules beside this file (bvh_helpers.py) are importable by name in any import mode."""
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 
 torch.set_num_threads(1)
+sys.path.insert(0, str(Path(__file__).parent))
 
 # A rough standing NTU-25 pose (metres, Y up), used to build synthetic motion.
 REST_POSE = np.array([

@@ -1,12 +1,12 @@
 """Dataset files (deterministic, atomic), canonical form, the real builds and the feeder."""
 import hashlib
-import importlib.util
 import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from bvh_helpers import bandai_like_spec, bandai_motion, write_bvh
 
 from actformer.data.bvh import BVHError
 from actformer.data.dataset import build, build_from_bvh, default_src, load_dataset
@@ -16,15 +16,11 @@ from actformer.skeleton import fk, limb_lengths, to_canonical
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[2]
 
-# BVH writing helpers live in test_bvh.py; load them by path so any pytest import mode works.
-_spec = importlib.util.spec_from_file_location("_bvh_helpers", Path(__file__).with_name("test_bvh.py"))
-H = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(H)
 
 
 def _write(path, frames, seed, root=(0.0, 0.0, 0.0)):
-    spec = H._bandai_like()
-    path.write_text(H.write_bvh(spec, H.bandai_motion(spec, frames, seed, root)))
+    spec = bandai_like_spec()
+    path.write_text(write_bvh(spec, bandai_motion(spec, frames, seed, root)))
     return path.name
 
 

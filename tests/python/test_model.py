@@ -9,7 +9,7 @@ import torch
 
 from actformer.config import ConfigError, ModelConfig, from_dict, load_config
 from actformer.discriminator import Discriminator
-from actformer.generator import Generator, channels_to_motion, motion_to_channels, rotation_6d_to_matrix
+from actformer.generator import Generator, channels_to_motion, motion_to_channels
 from actformer.gp import gp_covariance, gp_sqrt_factors
 from actformer.graph import hop_kernel, ntu_pyramid
 from actformer.summary import count
@@ -70,15 +70,6 @@ def test_skeleton_normalisation_is_exact():
     t = torch.tanh(raw[..., 1:, :])
     assert torch.allclose(out[..., 1:, :], t / (t.norm(dim=-1, keepdim=True) + 1e-4))
     assert torch.allclose(out[..., 1:, :].norm(dim=-1), torch.ones(2, 1, 5, 24), atol=2e-3)
-
-
-def test_smpl_output_is_rotations():
-    cfg = ModelConfig(persons=1, num_classes=2, embed_dim=40, num_heads=4, depth=1, out_normalize="smpl")
-    out = Generator(cfg)(torch.tensor([0]), torch.randn(1, 120, 60))
-    assert out.shape == (1, 1, 60, 3 + 6 * 25)
-    rot = rotation_6d_to_matrix(out[..., 3:].reshape(1, 1, 60, 25, 6))
-    eye = torch.eye(3).expand_as(rot)
-    assert torch.allclose(rot @ rot.transpose(-1, -2), eye, atol=1e-5)
 
 
 def test_coarsened_vertex_sets():

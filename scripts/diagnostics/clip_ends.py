@@ -1,7 +1,7 @@
 """Clip-end jumps of models, the statistic of issue 11: every class x 8 seeds, the per-frame
 largest joint jump at the clip ends (first and last 3 steps) against the middle's.
 
-    .venv/bin/python scripts/clip_ends.py public/models/bandai-1p.onnx runs/x/last.pt [--seeds 8]
+    .venv/bin/python scripts/diagnostics/clip_ends.py public/models/bandai-1p.onnx runs/x/last.pt [--seeds 8]
 
 Prints, per model: the 95th-percentile ratio ends / middle (real motion ~1.0), the worst end jump
 over the middle's 95th percentile (a maximum: read it against real windows of the same count),

@@ -2,7 +2,7 @@
 they are, with the partners pushed apart or pulled together along their separation, frozen in their
 first frame, and on generated windows. A diagnostic for docs/status.md, not a test.
 
-    .venv/bin/python scripts/probe_discriminator.py checkpoints/cmu-2p.pt [--data datasets/cmu-2p.npz]
+    .venv/bin/python scripts/diagnostics/probe_discriminator.py checkpoints/cmu-2p.pt [--data datasets/cmu-2p.npz]
 """
 import argparse
 

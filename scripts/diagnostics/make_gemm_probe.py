@@ -1,5 +1,10 @@
-"""Writes scripts/gemm-probe.onnx for `npm run bench`: the generator's GEMM shapes alone (weights
-as inputs), to measure the WASM-vs-native ratio of the matrix products themselves."""
+"""Writes the GEMM probe for `npm run bench` (which builds it on the fly): the generator's GEMM
+shapes alone (weights as inputs), to measure the WASM-vs-native ratio of the matrix products.
+
+    .venv/bin/python scripts/diagnostics/make_gemm_probe.py OUT.onnx
+"""
+import sys
+
 import onnx
 from onnx import TensorProto, helper
 
@@ -17,4 +22,4 @@ g = helper.make_graph(nodes, "gemm_probe", [a, w1, w2], [y])
 m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)], producer_name="actformer gemm probe")
 m.ir_version = 8
 onnx.checker.check_model(m)
-onnx.save(m, "scripts/gemm-probe.onnx")
+onnx.save(m, sys.argv[1] if len(sys.argv) > 1 else "gemm-probe.onnx")
