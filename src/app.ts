@@ -87,21 +87,6 @@ export function initialState(params: RawParams, catalogue: Catalogue, randomSeed
   return { state: { model, action, seed, variations, backend, fp16: params.fp16 !== '0' }, notices };
 }
 
-export interface Metric { mean?: number; lo?: number; hi?: number; ci?: number }
-
-/** The part of `ModelMeta.evaluation` (docs/results/<id>.json, protocol v2) the page reads. */
-export interface Evaluation {
-  protocol?: { version?: number; class_names?: string[] };
-  generated?: Record<string, Metric | null>;
-  real?: Record<string, Metric | null>;
-  reference_names?: Record<string, string>;
-}
-
-export function evaluationOf(meta: ModelMeta): Evaluation {
-  const ev = meta.evaluation;
-  return ev && typeof ev === 'object' ? ev as Evaluation : {};
-}
-
 /** The words the page shows about a model: an info line (with its tooltip) and the data credit. */
 export function describeModel(meta: ModelMeta): { info: string; infoTitle: string; credit: string } {
   const persons = `${meta.persons} person${meta.persons > 1 ? 's' : ''}`;
@@ -110,7 +95,7 @@ export function describeModel(meta: ModelMeta): { info: string; infoTitle: strin
   const train = steps ? ` · trained ${steps.toLocaleString()} steps` : steps === 0 ? ' · untrained' : '';
   // the headline number, always beside the reference it must be read against: real held-out
   // takes scored against disjoint real takes (protocol v2), never a set compared with itself
-  const ev = evaluationOf(meta);
+  const ev = meta.evaluation ?? {};
   const fid = ev.generated?.fid_heldout?.mean, floor = ev.real?.fid_heldout?.mean;
   let score = '';
   if (typeof fid === 'number' && typeof floor === 'number') {

@@ -9,6 +9,7 @@
 import type * as OrtTypes from 'onnxruntime-web';
 import { isUint32, seededNoise, sampleSeed } from './noise';
 import { sha256Hex } from './sha256';
+import { metaErrors } from './schema';
 import { allFinite, skeletonFromMeta, type JointMeta, type Motion, type Skeleton } from './skeleton';
 
 export type OrtModule = typeof OrtTypes;
@@ -19,7 +20,23 @@ export interface OnnxFileMeta { file: string; bytes: number; sha256: string; max
 
 export interface ClassMeta { index: number; name: string; label: string }
 
-/** `public/models/<id>.json` (docs/contract.md). Unknown extra keys are kept. */
+/** One statistic of an evaluation: mean and percentile interval (or mean ± ci), per-round values. */
+export interface Metric { mean?: number; lo?: number; hi?: number; ci?: number; values?: number[] }
+
+/** The part of `ModelMeta.evaluation` (what `actformer.evaluate` writes, protocol v2) the page reads. */
+export interface Evaluation {
+  protocol?: { version?: number; class_names?: string[]; [key: string]: unknown };
+  generated?: Record<string, Metric | null>;
+  real?: Record<string, Metric | null>;
+  ratio?: Record<string, Metric | null>;
+  reference_names?: Record<string, string>;
+  [key: string]: unknown;
+}
+
+/**
+ * `public/models/<id>.json`: export/actformer/model_meta.schema.json defines it (validateMeta
+ * checks it against that file), docs/contract.md explains it. Unknown extra keys are kept.
+ */
 export interface ModelMeta {
   id: string;
   title: string;
@@ -32,8 +49,11 @@ export interface ModelMeta {
   joints: JointMeta[];
   limb_lengths: number[];
   dataset?: { name?: string; licence?: string; license?: string; attribution?: string; url?: string };
-  training?: { steps?: number; wall_time_s?: number; hardware?: string };
-  evaluation?: Record<string, unknown>;
+  training?: {
+    steps?: number; wall_time_s?: number; hardware?: string; ema?: boolean; config?: string;
+    networks?: Record<string, string | number | boolean>; selected_by?: string;
+  };
+  evaluation?: Evaluation;
   /** Low-pass filters inside the graph (Gaussian sigma in frames; 0 = off, the paper's output). */
   postprocess?: { smooth_root_sigma_frames?: number; smooth_limbs_sigma_frames?: number };
   onnx: OnnxFileMeta;
@@ -142,22 +162,20 @@ export async function loadMeta(baseUrl: string | URL, id: string, f: typeof fetc
   return meta;
 }
 
-/** Throws ModelLoadError('metadata') when the metadata breaks the contract. */
+/**
+ * Throws ModelLoadError('metadata') when the metadata breaks the contract
+ * (export/actformer/model_meta.schema.json, src/schema.ts) or its joints do not form a skeleton.
+ */
 export function validateMeta(meta: ModelMeta, where = 'metadata'): void {
-  const bad = (msg: string) => { throw new ModelLoadError('metadata', `${where}: ${msg}`, where); };
-  if (!meta || typeof meta !== 'object') bad('not an object');
-  for (const k of ['persons', 'frames', 'latent_size', 'fps'] as const) {
-    if (!Number.isInteger(meta[k]) || meta[k] <= 0) bad(`"${k}" must be a positive integer`);
+  const errors = metaErrors(meta);
+  if (errors.length) {
+    const more = errors.length > 3 ? ` (and ${errors.length - 3} more)` : '';
+    throw new ModelLoadError('metadata', `${where}: ${errors.slice(0, 3).join('; ')}${more}`, where);
   }
-  if (meta.persons > 5) bad(`"persons" is ${meta.persons}; at most 5 are supported`);
-  if (!Array.isArray(meta.classes) || meta.classes.length === 0) bad('"classes" must be a non-empty list');
-  if (!Array.isArray(meta.joints) || meta.joints.length === 0) bad('"joints" must be a non-empty list');
-  if (!Array.isArray(meta.limb_lengths) || meta.limb_lengths.length !== meta.joints.length) bad('"limb_lengths" must have one entry per joint');
-  if (!meta.onnx || typeof meta.onnx.file !== 'string' || !/^[0-9a-f]{64}$/i.test(meta.onnx.sha256 ?? '')) bad('"onnx" needs file and sha256');
   try {
     skeletonFromMeta(meta.joints);
   } catch (e) {
-    bad(errorText(e));
+    throw new ModelLoadError('metadata', `${where}: ${errorText(e)}`, where);
   }
 }
 

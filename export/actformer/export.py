@@ -18,6 +18,7 @@ import torch
 
 from .checkpoint import atomic_write_bytes, generator_from_checkpoint, load_checkpoint
 from .config import LEGACY_NETWORKS, from_checkpoint_dict
+from .contract import validate_meta
 from .data.dataset import load_dataset
 from .data.feeder import Feeder
 from .layers import fold_spectral_norm
@@ -237,6 +238,7 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
         "training": {"steps": int(ckpt["step"]), "wall_time_s": round(float(ckpt.get("wall_time", 0.0)), 1),
                      "hardware": ckpt.get("hardware", ""), "ema": bool(use_ema and ckpt.get("G_ema") is not None),
                      "config": cfg.name, "networks": {k: getattr(m, k) for k in LEGACY_NETWORKS},
+                     **({"finetuned_from": ckpt["lineage"]} if ckpt.get("lineage") else {}),
                      **({"selected_by": selection} if selection else {})},
         "postprocess": {"smooth_root_sigma_frames": float(smooth_root), "smooth_limbs_sigma_frames": float(smooth_limbs),
                         "note": "Gaussian low-pass over time inside the graph, before forward kinematics; 0 = off (the paper's output)",
@@ -251,6 +253,7 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
     golden = {"id": model_id, "tolerance_m": PARITY_TOL_M,
               "cases": [{"class_id": int(c), "seed": int(s), "joints": np.round(got[i], 6).tolist()} for i, (c, s) in enumerate(cases)]}
 
+    validate_meta(meta, where=f"{model_id}.json")   # before anything is written: nothing half-updated
     atomic_write_bytes(out_prefix.with_suffix(".onnx"), data)
     fp16_path = out_prefix.with_name(f"{model_id}.fp16.onnx")
     if half is not None:
@@ -281,6 +284,7 @@ def update_metadata(meta_path, evaluation=None, selection=None):
         meta["evaluation"] = evaluation
     if selection is not None:
         meta["training"]["selected_by"] = selection
+    validate_meta(meta, where=str(meta_path))
     atomic_write_bytes(meta_path, _json_bytes(meta))
     return meta
 

@@ -283,3 +283,39 @@ def test_inference_bench_reports_every_runtime(exported, capsys):
             assert out[f"{name}_ms_per_sample_B{b}"] > 0
         ratio = out[f"pytorch_ms_per_sample_B{b}"] / out[f"onnxruntime_ms_per_sample_B{b}"]
         assert abs(out[f"pytorch_over_onnxruntime_B{b}"] - ratio) < 0.01 + 0.01 * ratio
+
+
+def _edited(meta, case):
+    import copy
+    out = copy.deepcopy(meta)
+    path = case.get("set") or case.get("delete")
+    node = out
+    for key in path[:-1]:
+        node = node.setdefault(key, {}) if isinstance(node, dict) else node[key]
+    if "set" in case:
+        node[path[-1]] = case["value"]
+    else:
+        del node[path[-1]]
+    return out
+
+
+def test_metadata_contract_cases_fail_with_their_errors():
+    """The edits in tests/fixtures/meta-contract-cases.json break the schema and each names its
+    path; vitest runs the same cases through src/schema.ts. Shipped metadata conforms."""
+    from actformer.contract import ContractError, validate_meta
+    spec = json.loads((FIXTURES / "meta-contract-cases.json").read_text())
+    base = json.loads((MODELS / f"{spec['base']}.json").read_text())
+    validate_meta(base)
+    for case in spec["cases"]:
+        with pytest.raises(ContractError) as err:
+            validate_meta(_edited(base, case), where="edited")
+        assert case["error"] in str(err.value), (case, str(err.value))
+
+
+def test_export_refuses_metadata_that_breaks_the_contract(exported, tmp_path):
+    tmp, meta = exported
+    path = tmp_path / "tiny.json"
+    path.write_text(json.dumps(meta))
+    bad_eval = _write(tmp_path / "bad.json", {"generated": [1, 2]})
+    assert E.main(["--update-metadata", str(path), "--evaluation", str(bad_eval)]) == 2
+    assert json.loads(path.read_text()) == meta    # nothing written

@@ -3,10 +3,12 @@
  * loading + sha256, output shape, finiteness, limb lengths, determinism, golden parity.
  */
 import { readFileSync } from 'node:fs';
+import { resolve } from 'node:path';
 import { afterAll, beforeAll, describe, expect, it } from 'vitest';
-import { ActFormerModel, ModelLoadError, type ModelMeta, type Progress } from '../../src/model';
+import { ActFormerModel, ModelLoadError, validateMeta, type ModelMeta, type Progress } from '../../src/model';
+import { metaErrors } from '../../src/schema';
 import { boneLengths, allFinite, type Motion } from '../../src/skeleton';
-import { availableModelIds, diskFetch, goldenFixtures, loadOrtWeb, manifestIds, MODELS_DIR, readMeta } from './helpers';
+import { availableModelIds, diskFetch, FIXTURES_DIR, goldenFixtures, loadOrtWeb, manifestIds, MODELS_DIR, readMeta } from './helpers';
 
 const ids = availableModelIds();
 
@@ -216,5 +218,33 @@ describe('load errors', () => {
       baseUrl: base, id, fetch, getOrt: loadOrtWeb, meta: { ...meta!, limb_lengths: [1] },
     }).catch((e) => e);
     expect(e2.kind).toBe('metadata');
+  });
+});
+
+describe('metadata contract (export/actformer/model_meta.schema.json)', () => {
+  interface Case { set?: (string | number)[]; delete?: (string | number)[]; value?: unknown; error: string }
+  const spec = JSON.parse(readFileSync(resolve(FIXTURES_DIR, 'meta-contract-cases.json'), 'utf8')) as { base: string; cases: Case[] };
+  const edited = (meta: ModelMeta, c: Case) => {
+    const out = structuredClone(meta) as unknown as Record<string | number, unknown>;
+    const path = (c.set ?? c.delete)!;
+    let node = out;
+    for (const k of path.slice(0, -1)) {
+      node[k] ??= {};
+      node = node[k] as Record<string | number, unknown>;
+    }
+    const last = path[path.length - 1];
+    if (c.set) node[last] = c.value;
+    else delete node[last];
+    return out as unknown as ModelMeta;
+  };
+
+  it('shipped metadata conforms', () => {
+    for (const id of manifestIds()) expect(metaErrors(readMeta(id)), id).toEqual([]);
+  });
+
+  it.each(spec.cases)('rejects $error (the same cases as the Python validator)', (c) => {
+    const meta = edited(readMeta(spec.base), c);
+    expect(metaErrors(meta).join('\n')).toContain(c.error);
+    expect(() => validateMeta(meta, 'edited.json')).toThrow(ModelLoadError);
   });
 });
