@@ -48,8 +48,10 @@ from pathlib import Path
 
 import numpy as np
 
-from actformer import metrics
-from actformer.recognizer import ground, load_recognizer, make_feeder, sample_windows
+from . import metrics
+from .data.format import load_dataset
+from .recognizer import ground, load_recognizer, make_feeder, sample_windows
+from .sampling import load_sampler
 
 PROTOCOL_VERSION = 2
 
@@ -485,13 +487,7 @@ def plot_results(results, path):
 
 
 def _load_sampler(path, use_ema=True, **smoothing):
-    from actformer.sampling import load_sampler
     return load_sampler(path, use_ema=use_ema, **smoothing)
-
-
-def _load_dataset(path):
-    from actformer.data.dataset import load_dataset
-    return load_dataset(path)
 
 
 def main(argv=None):
@@ -525,8 +521,8 @@ def main(argv=None):
     if smoothing and Path(a.model).suffix == ".onnx":
         p.error("--smooth-root/--smooth-limbs apply to .pt checkpoints; an exported .onnx has its filter in its graph")
 
-    dataset = _load_dataset(a.data)
-    rec_dataset = _load_dataset(a.transfer) if a.transfer else dataset
+    dataset = load_dataset(a.data)
+    rec_dataset = load_dataset(a.transfer) if a.transfer else dataset
     # the stale check is against the data the recognizer was trained on: in transfer mode, its own
     recognizer = load_recognizer(a.recognizer, expected_sha256=rec_dataset.sha256, device=a.device)
     sampler = _load_sampler(a.model, use_ema=not a.no_ema, **smoothing)

@@ -19,8 +19,8 @@ import torch
 from .checkpoint import atomic_write_bytes, generator_from_checkpoint, load_checkpoint
 from .config import LEGACY_NETWORKS, from_checkpoint_dict
 from .contract import validate_meta
-from .data.dataset import load_dataset
 from .data.feeder import Feeder
+from .data.format import load_dataset
 from .layers import fold_spectral_norm
 from .metrics import motion_statistics
 from .noise import mulberry32, normals, seeded_noise

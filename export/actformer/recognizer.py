@@ -33,6 +33,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .data.feeder import Feeder
+from .data.format import load_dataset
 from .graph import adjacency, hop_distance
 from .skeleton import EDGES, FOOT_JOINTS, NUM_JOINTS, fk
 
@@ -185,7 +187,6 @@ def ground(joints):
 def make_feeder(dataset, split, frames=60, names=None):
     """The GAN's Feeder on `split` (labelled takes with >= frames frames, optionally only those
     named), or None if it has none."""
-    from actformer.data.feeder import Feeder
     try:
         return Feeder(dataset, split=split, frames=frames, names=names)
     except ValueError:
@@ -318,7 +319,7 @@ def load_recognizer(path, expected_sha256=None, device="cpu"):
 
 
 @dataclass
-class TrainConfig:
+class RecognizerTrainConfig:
     epochs: int = 80
     batch_size: int = 64
     lr: float = 0.1
@@ -450,7 +451,7 @@ def _train_variant(mode, dataset, cfg, device, progress):
 def train_recognizer(dataset, cfg=None, out=None, progress=True):
     """Train the recognizer variants on `dataset`'s training split. With `out` (a .pt path) save
     weights there plus <stem>.log.csv, <stem>.log.json and <stem>.curve.png beside it."""
-    cfg = cfg or TrainConfig()
+    cfg = cfg or RecognizerTrainConfig()
     device = _device(cfg.device)
     if len(dataset.class_names) < 2:
         # cross-entropy over one class is identically 0: the weights stay at their random init and
@@ -516,20 +517,15 @@ def write_log(history, out):
 # CLI
 
 
-def _load_dataset(path):
-    from actformer.data.dataset import load_dataset
-    return load_dataset(path)
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m actformer.recognizer", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("train", help="train the ST-GCN recognizer on a dataset's training split")
     t.add_argument("--data", required=True, help="dataset file (.npz)")
     t.add_argument("--out", required=True, help="weights file (.pt); logs and curve go beside it")
-    t.add_argument("--epochs", type=int, default=TrainConfig.epochs)
-    t.add_argument("--batch-size", type=int, default=TrainConfig.batch_size)
-    t.add_argument("--lr", type=float, default=TrainConfig.lr)
+    t.add_argument("--epochs", type=int, default=RecognizerTrainConfig.epochs)
+    t.add_argument("--batch-size", type=int, default=RecognizerTrainConfig.batch_size)
+    t.add_argument("--lr", type=float, default=RecognizerTrainConfig.lr)
     t.add_argument("--milestones", help="epochs where lr drops x0.1, e.g. 10,50 "
                    "(default: 1/8 and 5/8 of --epochs, the paper's 10 and 50 of 80)")
     t.add_argument("--width", type=int, default=RecognizerConfig.width,
@@ -540,15 +536,15 @@ def main(argv=None):
     t.add_argument("--device", default="auto")
     t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction,
+    t.add_argument("--val-fraction", type=float, default=RecognizerTrainConfig.val_fraction,
                    help="training takes per class (>= 3 takes) set aside to choose the epoch")
     a = p.parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)
-    dataset = _load_dataset(a.data)
+    dataset = load_dataset(a.data)
     milestones = (tuple(int(e) / a.epochs for e in a.milestones.split(",")) if a.milestones
-                  else TrainConfig.milestones)
-    cfg = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, milestones=milestones,
+                  else RecognizerTrainConfig.milestones)
+    cfg = RecognizerTrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, milestones=milestones,
                       seed=a.seed, device=a.device, val_fraction=a.val_fraction,
                       aggregate=not a.no_aggregate, model={"width": a.width, "dropout": a.dropout})
     rec = train_recognizer(dataset, cfg, out=a.out)

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from actformer.data.render import COLOURS, _draw
-from actformer.noise import seeded_noise
+from .data.render import COLOURS, _draw
+from .noise import seeded_noise
+from .sampling import load_sampler
 
 MAX_ROWS = 8  # rows per column before the classes wrap into another column
 PANEL_W, PANEL_H = 1.05, 1.5  # inches per frame panel
@@ -209,7 +210,6 @@ def render_class_gif(sampler, out, class_id=0, seed=0, azimuth=20.0, fps=15, dpi
 
 
 def _load_sampler(path):  # looked up at call time so tests can swap it
-    from actformer.sampling import load_sampler
     return load_sampler(path)
 
 

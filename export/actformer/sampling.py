@@ -8,6 +8,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from .checkpoint import load_generator
 from .skeleton import FOOT_JOINTS, NUM_JOINTS, fk
 
 
@@ -120,7 +121,6 @@ def load_sampler(path, use_ema=True, batch_limit=256, smooth_root=0.0, smooth_li
             return np.concatenate(outs) if outs else np.zeros((0, meta["persons"], meta["frames"], 25, 3), np.float32)
         return Sampler(meta, run)
 
-    from .checkpoint import load_generator
     gen, cfg, ckpt = load_generator(path, use_ema=use_ema)
     meta = meta_from_checkpoint(ckpt, cfg)
     model = JointsModel(gen, meta["limb_lengths"], smooth_root=smooth_root, smooth_limbs=smooth_limbs).eval()

@@ -46,6 +46,8 @@ from .config import (
     use_legacy_networks,
     validate,
 )
+from .data.feeder import Feeder, SceneAugment
+from .data.format import load_dataset
 from .discriminator import Discriminator
 from .generator import Generator, motion_to_channels
 from .layers import SpectralNorm
@@ -118,7 +120,6 @@ def hardware_string():
 
 class Trainer:
     def __init__(self, cfg: Config, dataset, out_dir: Path, rank=0, world_size=1, device="cpu"):
-        from .data.feeder import Feeder, SceneAugment
 
         self.cfg, self.dataset, self.out_dir = cfg, dataset, Path(out_dir)
         self.rank, self.world_size, self.device = rank, world_size, torch.device(device)
@@ -433,7 +434,6 @@ def main(argv=None):
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
 
-    from .data.dataset import load_dataset
     data_path = resolve_data_path(cfg, args.data or (resume_ckpt or base_ckpt or {}).get("dataset", {}).get("path"))
     dataset = load_dataset(data_path)
     known = resume_ckpt or base_ckpt

@@ -38,7 +38,7 @@ def synthetic_joints(persons, frames, label, rng, root_sway=0.0):
 
 
 def make_dataset(path, persons=1, num_classes=2, takes_per_class=3, frames=90, seed=0, root_sway=0.0):
-    from actformer.data.dataset import Take, _common_meta, canonicalise_take, write_dataset
+    from actformer.data.format import Take, canonicalise_take, common_meta, write_dataset
     rng = np.random.default_rng(seed)
     takes, worlds = [], []
     for c in range(num_classes):
@@ -47,7 +47,7 @@ def make_dataset(path, persons=1, num_classes=2, takes_per_class=3, frames=90, s
             worlds.append(joints)
             split = "test" if k == takes_per_class - 1 and takes_per_class > 1 else "train"
             takes.append(Take(f"c{c}_t{k}", c, split, canonicalise_take(joints)))
-    meta = _common_meta("synthetic", persons)
+    meta = common_meta("synthetic", persons)
     meta.update(classes=[{"index": c, "name": f"class{c}", "label": f"Class {c}"} for c in range(num_classes)],
                 sources=[], licence="test data", attribution="synthetic")
     write_dataset(path, takes, meta, worlds)

@@ -212,7 +212,7 @@ def data2(tmp_path_factory):
 @pytest.fixture(scope="module")
 def rec1(data1, tmp_path_factory):
     # lr 0.1 for most of the run: the default decay at 1/8 of the epochs is for NTU-sized epochs
-    cfg = rz.TrainConfig(epochs=6, batch_size=16, milestones=(0.6, 0.9), model=TINY, device="cpu")
+    cfg = rz.RecognizerTrainConfig(epochs=6, batch_size=16, milestones=(0.6, 0.9), model=TINY, device="cpu")
     out = tmp_path_factory.mktemp("r1") / "rec.pt"
     return rz.train_recognizer(data1, cfg, out=out, progress=False), out
 
@@ -290,7 +290,7 @@ def test_evaluate_separates_good_and_broken_generators(rec1, data1):
 
 def test_evaluate_cli_two_persons(data2, tmp_path, monkeypatch, capsys):
     rec_path = tmp_path / "rec2.pt"
-    monkeypatch.setattr(rz, "_load_dataset", lambda p: data2)
+    monkeypatch.setattr(rz, "load_dataset", lambda p: data2)
     rz.main(["train", "--data", "x.npz", "--out", str(rec_path), "--epochs", "2", "--width", "8",
              "--batch-size", "16"])
     assert "test accuracy" in capsys.readouterr().out
@@ -322,7 +322,7 @@ def test_single_class_dataset_skips_training(tmp_path):
     write_dataset(tmp_path / "one.npz", takes, meta, [fk(t.motion, LENGTHS) for t in takes])
     data = load_dataset(tmp_path / "one.npz")
     with pytest.warns(UserWarning, match="cannot learn"):
-        rec = rz.train_recognizer(data, rz.TrainConfig(epochs=5, model=TINY), progress=False)
+        rec = rz.train_recognizer(data, rz.RecognizerTrainConfig(epochs=5, model=TINY), progress=False)
     assert [r["epoch"] for r in rec.meta["history"]] == [0]
     x, _ = rz.sample_windows(rz.make_feeder(data, "test"), 8, rng)
     assert np.isfinite(rec.embed(x)["features"]).all()
@@ -475,7 +475,7 @@ class SplitReplay:
 @pytest.fixture(scope="module")
 def styled(tmp_path_factory):
     data = write_styled_dataset(tmp_path_factory.mktemp("styled") / "styled.npz")
-    cfg = rz.TrainConfig(epochs=4, batch_size=16, milestones=(0.6, 0.9), model=TINY, device="cpu")
+    cfg = rz.RecognizerTrainConfig(epochs=4, batch_size=16, milestones=(0.6, 0.9), model=TINY, device="cpu")
     return data, rz.train_recognizer(data, cfg, progress=False)
 
 
@@ -506,7 +506,7 @@ def test_scores_cover_only_classes_with_held_out_takes(tmp_path):
     """Class 2 has no held-out takes: a generator that fails only there scores like a good one on
     the protocol (both columns cover the same classes), and the all-class row shows the failure."""
     data = write_styled_dataset(tmp_path / "partial.npz", heldout_classes=(0, 1))
-    rec = rz.train_recognizer(data, rz.TrainConfig(epochs=4, batch_size=16, milestones=(0.6, 0.9), model=TINY,
+    rec = rz.train_recognizer(data, rz.RecognizerTrainConfig(epochs=4, batch_size=16, milestones=(0.6, 0.9), model=TINY,
                                                    device="cpu"), progress=False)
     good = ev.evaluate(SplitReplay(data, "train"), data, rec, CFG, progress=False)
     bad2 = ev.evaluate(SplitReplay(data, "train", frozen_classes=(2,)), data, rec, CFG, progress=False)

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from actformer import skeleton as sk
-from actformer.data import ntu
+from actformer.data.sources import ntu
 
 # A pose built from hand-picked parent->child offsets (metres), so the unit limb vectors are
 # known by hand: e.g. SpineMid is 0.3 m straight up from SpineBase -> (0, 1, 0).

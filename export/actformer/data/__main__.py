@@ -3,6 +3,9 @@
 import argparse
 import sys
 
+from .build import build
+from .format import load_dataset
+
 
 def summary(ds, frames=60):
     """Readable summary: classes, takes, windows and hours per class and split, extra takes."""
@@ -45,7 +48,6 @@ def main(argv=None):
     s.add_argument("--class", dest="cls")
     s.add_argument("--frames", type=int, default=60, help="window length for the stats and the render")
     a = ap.parse_args(argv)
-    from .dataset import build, load_dataset
     if a.cmd == "build":
         try:
             out = build(a.name, a.src, a.out)

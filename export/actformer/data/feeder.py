@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from ..skeleton import MIRROR_PERMUTATION
+from .format import load_dataset
 
 
 @dataclass
@@ -61,7 +62,6 @@ class Feeder:
         """names: keep only the takes of `split` with these names (a validation carve, a half).
         scene: a SceneAugment for the batches of sample_batch (None: the takes as recorded)."""
         if isinstance(dataset, (str, bytes)) or hasattr(dataset, "__fspath__"):
-            from .dataset import load_dataset
             dataset = load_dataset(dataset)
         self.dataset, self.split, self.frames = dataset, split, frames
         self.class_balanced = class_balanced

@@ -31,7 +31,7 @@ Preprocessing (`preprocess_sample`), in order:
 6. Canonical form per person (`skeleton.to_canonical`: root position + unit limb vectors), then
    one shift for all persons: the mean root position over frames and persons is subtracted in
    x and z, and y is shifted so the feet are on y = 0 (5th percentile over frames of the lowest
-   foot joint) -- the convention of the data set file (actformer.data.dataset) and of the model
+   foot joint) -- the convention of the data set file (actformer.data.format) and of the model
    output ("feet near y=0"). `canonicalize(..., floor=False)` centres y on the mean root instead.
 
 Labels: the 26 two-person actions A050-A060, A106-A120 map to 0..25 in that order; the other 94
@@ -46,7 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import skeleton as sk
+from ... import skeleton as sk
+from ..format import Take, common_meta, write_dataset
 
 log = logging.getLogger(__name__)
 
@@ -451,7 +452,7 @@ def canonicalize(positions, floor=True):
     """Joint positions (P, F, 25, 3) -> canonical (P, F, 25, 3) float64: per person root + unit
     limb vectors. One shift for all persons keeps their relative placement: the roots are centred
     on their mean over frames and persons in x and z, and y is shifted so the feet are on y = 0
-    (`floor_height`), the convention of the data set file (actformer.data.dataset). floor=False
+    (`floor_height`), the convention of the data set file (actformer.data.format). floor=False
     centres y on the mean root height too."""
     can = sk.to_canonical(positions)
     shift = can[..., 0, :].reshape(-1, 3).mean(axis=0)
@@ -626,11 +627,10 @@ def _guarded_process(job):
 
 
 def spec_meta(spec):
-    """The data set file's meta JSON object (actformer.data.dataset) for a build_ntu_dataset dict."""
-    from . import dataset as ds
+    """The data set file's meta JSON object (actformer.data.format) for a build_ntu_dataset dict."""
     persons, st = spec["persons"], spec["stats"]
     actions = TWO_PERSON_ACTIONS if persons == 2 else ONE_PERSON_ACTIONS
-    meta = ds._common_meta(spec["name"], persons)
+    meta = common_meta(spec["name"], persons)
     meta.update({
         "build_command": f"python -m actformer.data build {spec['name']} "
                          f"--src <folder with the NTU .skeleton files> --out datasets/{spec['name']}.npz",
@@ -655,9 +655,8 @@ def spec_meta(spec):
 
 
 def write_spec(spec, out_path):
-    """Write a build_ntu_dataset dict as the data set file (actformer.data.dataset.write_dataset:
+    """Write a build_ntu_dataset dict as the data set file (actformer.data.format.write_dataset:
     deterministic .npz, temp file + os.replace)."""
-    from . import dataset as ds
     info_padded = "; second person padded with a copy of the first (only one body tracked)"
     takes = []
     for t in spec["takes"]:
@@ -665,11 +664,11 @@ def write_spec(spec, out_path):
         info = (f"NTU-120 setup {n.setup}, camera {n.camera}, performer {n.performer}, "
                 f"replication {n.replication}, action A{n.action:03d}"
                 + (info_padded if t.get("padded_persons") else ""))
-        takes.append(ds.Take(t["name"], int(t["label"]), t["split"], t["motion"], "", info))
+        takes.append(Take(t["name"], int(t["label"]), t["split"], t["motion"], "", info))
     # write_dataset takes the mean limb lengths over the frames of the joints it is given: one
     # straight chain of unit vectors scaled by our (already averaged) lengths reproduces them.
     chain = np.zeros((1, 1, NUM_JOINTS, 3))
     chain[..., 1:, 1] = 1.0
     joints = sk.fk(chain, np.asarray(spec["limb_lengths"], np.float64))
-    ds.write_dataset(out_path, takes, spec_meta(spec), [joints])
+    write_dataset(out_path, takes, spec_meta(spec), [joints])
     return out_path
