@@ -200,7 +200,7 @@ async function browserBench(flops) {
     console.log('dist/ missing: building…');
     execFileSync('npx', ['vite', 'build', '--logLevel', 'warn'], { cwd: ROOT, stdio: 'inherit' });
   }
-  const { launchBrowser, newAppContext, startPreview } = await import('../tests/e2e/lib.mjs');
+  const { launchBrowser, newAppContext, startPreview } = await import('../tests/e2e/lib.ts');
   const server = await startPreview();
   const results = [];
   try {

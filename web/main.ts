@@ -10,13 +10,14 @@ import {
 } from '../src/exporters';
 import {
   ActFormerModel, errorText, formatBytes, loadManifest, loadMeta,
-  type Backend, type BackendChoice, type GenerateResult, type ModelMeta, type Progress,
+  type BackendChoice, type GenerateResult, type ModelMeta, type Progress,
 } from '../src/model';
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
 import { MotionRenderer, webglAvailable, WebGLUnavailableError } from '../src/renderer';
 import { PERSON_COLOURS } from '../src/skeleton';
-import { readParams, resolveBackend, writeParams, type AppState } from '../src/state';
+import type { ActformerHook } from '../src/hook';
+import { readParams, resolveBackend, writeParams } from '../src/state';
 import { getOrt, numThreads, probeWebGPU, warmUp } from './ort';
 
 const MODELS_URL = new URL('./models/', document.baseURI).href;
@@ -545,28 +546,6 @@ function bindUi() {
 // ---- Test / automation hook --------------------------------------------------------------------
 // Installed only when the page is opened with the flag set before its scripts run (the browser
 // tests and `npm run bench` do it with an init script): production pages expose nothing.
-declare global {
-  interface Window { __actformer?: ActformerHook; __actformerTestHook?: boolean }
-}
-
-export interface ActformerHook {
-  ready: Promise<void>;
-  isReady: boolean;
-  state: () => AppState & { backendInUse: Backend | null; loading: string | null; error: string | null };
-  last: () => null | { modelId: string; classId: number; seeds: number[]; dims: number[]; backend: Backend; runMs: number; joints: number[] };
-  generate: (opts?: Partial<Pick<AppState, 'action' | 'seed' | 'variations'>>) => Promise<void>;
-  setBackend: (b: BackendChoice) => Promise<Backend | null>;
-  /** Time a number of runs at a batch size on the current backend (for `npm run bench`). */
-  bench: (batch: number, runs: number) => Promise<{ backend: Backend; msPerRun: number[] }>;
-  firstMotionMs: () => number | null;
-  /** Destroy the WebGPU device (tests the fall-back to WASM). */
-  loseWebGpuDevice: () => Promise<boolean>;
-  events: typeof events;
-  frame: () => number;
-  /** The three.js view (for debugging from the console). */
-  renderer: () => MotionRenderer | null;
-}
-
 const hook: ActformerHook = {
   ready: Promise.resolve(),
   isReady: false,

@@ -1,6 +1,6 @@
-/** Screenshot of the built app: `node tests/e2e/screenshot.mjs [query] [out.png] [--webgpu]`. */
+/** Screenshot of the built app: `npx tsx tests/e2e/screenshot.ts [query] [out.png] [--webgpu]`. */
 import { resolve } from 'node:path';
-import { launchBrowser, openApp, resultsDir, startPreview } from './lib.mjs';
+import { launchBrowser, openApp, resultsDir, startPreview } from './lib';
 
 const args = process.argv.slice(2);
 const webgpu = args.includes('--webgpu');
@@ -12,7 +12,7 @@ try {
   await page.waitForTimeout(1200);
   const file = resolve(resultsDir(), out);
   await page.screenshot({ path: file });
-  const st = await page.evaluate(() => ({ state: window.__actformer.state(), events: window.__actformer.events }));
+  const st = await page.evaluate(() => ({ state: window.__actformer!.state(), events: window.__actformer!.events }));
   console.log(JSON.stringify(st, null, 1));
   console.log(logs.join('\n'));
   console.log('screenshot:', file);

@@ -7,11 +7,15 @@ import assert from 'node:assert/strict';
 import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { after, before, describe, it } from 'node:test';
-import { launchBrowser, newAppContext, openApp, resultsDir, ROOT, startPreview, startSubpathServer } from './lib.mjs';
+import type { Browser, Page, Route } from 'playwright-core';
+import type { ModelMeta } from '../../src/model';
+import { launchBrowser, newAppContext, openApp, resultsDir, ROOT, startPreview, startSubpathServer } from './lib';
+
+type Server = Awaited<ReturnType<typeof startPreview>>;
 
 const publicDir = resolve(ROOT, process.env.ACTFORMER_PUBLIC_DIR || 'public');
-const manifest = JSON.parse(readFileSync(resolve(publicDir, 'models/manifest.json'), 'utf8'));
-const readMeta = (id) => JSON.parse(readFileSync(resolve(publicDir, `models/${id}.json`), 'utf8'));
+const manifest = JSON.parse(readFileSync(resolve(publicDir, 'models/manifest.json'), 'utf8')) as { models: string[] };
+const readMeta = (id: string): ModelMeta => JSON.parse(readFileSync(resolve(publicDir, `models/${id}.json`), 'utf8'));
 // The deep tests run on the first multi-person model (the page's hardest case: several figures,
 // one BVH per person); the others are loaded by the "every model" test.
 const MODEL = manifest.models.find((id) => readMeta(id).persons > 1) ?? manifest.models[0];
@@ -19,8 +23,8 @@ const META = readMeta(MODEL);
 const ACTION = META.classes[Math.min(1, META.classes.length - 1)];
 const OUT = resultsDir();
 
-let server;
-let browser;
+let server: Server;
+let browser: Browser;
 
 before(async () => {
   server = await startPreview();
@@ -31,10 +35,18 @@ after(async () => {
   await server?.close();
 });
 
-const last = (page) => page.evaluate(() => window.__actformer.last());
-const appState = (page) => page.evaluate(() => window.__actformer.state());
+/** The last motion the page generated (fails the test when there is none). */
+async function last(page: Page) {
+  const r = await page.evaluate(() => window.__actformer!.last());
+  assert.ok(r, 'the page has generated no motion');
+  return r;
+}
+/** An element's text ('' when it has none). */
+const text = async (page: Page, selector: string) => (await page.textContent(selector)) ?? '';
+const attribute = async (page: Page, selector: string, name: string) => (await page.getAttribute(selector, name)) ?? '';
+const appState = (page: Page) => page.evaluate(() => window.__actformer!.state());
 
-function maxAbsDiff(a, b) {
+function maxAbsDiff(a: ArrayLike<number>, b: ArrayLike<number>) {
   assert.equal(a.length, b.length);
   let m = 0;
   for (let i = 0; i < a.length; i++) m = Math.max(m, Math.abs(a[i] - b[i]));
@@ -42,12 +54,12 @@ function maxAbsDiff(a, b) {
 }
 
 /** Mean/variance of a PNG's luminance, decoded in the page (no PNG library needed). */
-async function pixelStats(page, png) {
+async function pixelStats(page: Page, png: Buffer) {
   return page.evaluate(async (b64) => {
     const blob = await (await fetch(`data:image/png;base64,${b64}`)).blob();
     const bmp = await createImageBitmap(blob);
     const c = new OffscreenCanvas(bmp.width, bmp.height);
-    const ctx = c.getContext('2d');
+    const ctx = c.getContext('2d')!;
     ctx.drawImage(bmp, 0, 0);
     const d = ctx.getImageData(0, 0, bmp.width, bmp.height).data;
     let s = 0, s2 = 0, n = 0;
@@ -75,9 +87,9 @@ describe(`app on WASM (model ${MODEL})`, () => {
       assert.equal(r.classId, ACTION.index);
       assert.deepEqual(r.seeds, [42]);
       assert.ok(r.joints.every(Number.isFinite));
-      assert.match(await page.textContent('#status-backend'), /WASM/);
-      assert.match(await page.textContent('#status-time'), /ms/);
-      assert.match(await page.textContent('#credit'), /Motion data/);
+      assert.match(await text(page, '#status-backend'), /WASM/);
+      assert.match(await text(page, '#status-time'), /ms/);
+      assert.match(await text(page, '#credit'), /Motion data/);
       await page.waitForTimeout(400);
       const png = await page.locator('#view').screenshot({ path: resolve(OUT, 'e2e-wasm-canvas.png') });
       await page.screenshot({ path: resolve(OUT, 'e2e-wasm-page.png') });
@@ -93,10 +105,10 @@ describe(`app on WASM (model ${MODEL})`, () => {
     try {
       const target = META.classes[META.classes.length - 1];
       await page.selectOption('#action', String(target.index));
-      await page.waitForFunction((i) => window.__actformer.last()?.classId === i, target.index);
+      await page.waitForFunction((i) => window.__actformer!.last()?.classId === i, target.index);
       await page.fill('#seed', '123456');
       await page.press('#seed', 'Enter');
-      await page.waitForFunction(() => window.__actformer.last()?.seeds[0] === 123456);
+      await page.waitForFunction(() => window.__actformer!.last()?.seeds[0] === 123456);
       const q = new URL(page.url()).searchParams;
       assert.equal(q.get('model'), MODEL);
       assert.equal(q.get('action'), target.name);
@@ -139,7 +151,7 @@ describe(`app on WASM (model ${MODEL})`, () => {
       await page.fill('#seed', '12abc');
       await page.press('#seed', 'Enter');
       assert.equal(await page.getAttribute('#seed', 'aria-invalid'), 'true');
-      assert.match(await page.textContent('#seed-msg'), /whole number/);
+      assert.match(await text(page, '#seed-msg'), /whole number/);
       assert.equal((await appState(page)).seed, 1);
     } finally {
       await context.close();
@@ -151,14 +163,14 @@ describe(`app on WASM (model ${MODEL})`, () => {
     try {
       await page.click('#view');
       await page.keyboard.press('Space');
-      assert.match(await page.getAttribute('#play', 'aria-label'), /Play/);
-      const f0 = await page.evaluate(() => window.__actformer.frame());
+      assert.match(await attribute(page, '#play', 'aria-label'), /Play/);
+      const f0 = await page.evaluate(() => window.__actformer!.frame());
       await page.keyboard.press('ArrowRight');
-      assert.equal(await page.evaluate(() => window.__actformer.frame()), (f0 + 1) % META.frames);
+      assert.equal(await page.evaluate(() => window.__actformer!.frame()), (f0 + 1) % META.frames);
       await page.keyboard.press('ArrowLeft');
-      assert.equal(await page.evaluate(() => window.__actformer.frame()), f0);
+      assert.equal(await page.evaluate(() => window.__actformer!.frame()), f0);
       await page.keyboard.press('r');
-      await page.waitForFunction(() => window.__actformer.last()?.seeds[0] !== 3);
+      await page.waitForFunction(() => window.__actformer!.last()?.seeds[0] !== 3);
       assert.notEqual((await appState(page)).seed, 3);
     } finally {
       await context.close();
@@ -174,7 +186,7 @@ describe(`app on WASM (model ${MODEL})`, () => {
       assert.equal(await page.locator('.figure-label').count(), 3);
       await page.screenshot({ path: resolve(OUT, 'e2e-variations.png') });
       const n = batch.joints.length / 3;
-      await page.evaluate(() => window.__actformer.generate({ variations: 1, seed: 0 }));
+      await page.evaluate(() => window.__actformer!.generate({ variations: 1, seed: 0 }));
       const single = await last(page);
       assert.ok(maxAbsDiff(single.joints, batch.joints.slice(2 * n)) <= 1e-5);
     } finally {
@@ -186,7 +198,7 @@ describe(`app on WASM (model ${MODEL})`, () => {
     const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=11&backend=wasm` });
     try {
       const r = await last(page);
-      const grab = async (selector) => {
+      const grab = async (selector: string) => {
         const [dl] = await Promise.all([page.waitForEvent('download'), page.click(selector)]);
         const path = resolve(OUT, `download-${dl.suggestedFilename()}`);
         await dl.saveAs(path);
@@ -209,7 +221,7 @@ describe(`app on WASM (model ${MODEL})`, () => {
     }
   });
 
-  for (const [label, route] of [
+  const breakages: [string, (r: Route) => Promise<void>][] = [
     ['missing (404)', (r) => r.fulfill({ status: 404, body: 'not found' })],
     ['corrupt (sha256 mismatch)', async (r) => {
       const res = await r.fetch();
@@ -217,24 +229,25 @@ describe(`app on WASM (model ${MODEL})`, () => {
       body[body.length >> 1] ^= 0xff;
       await r.fulfill({ response: res, body });
     }],
-  ]) {
+  ];
+  for (const [label, route] of breakages) {
     it(`a ${label} model file shows an error with Retry; the page stays usable`, async () => {
       const context = await newAppContext(browser, { viewport: { width: 1280, height: 800 } });
       const page = await context.newPage();
       let broken = true;
       // Break the fp32 file and the optional fp16 one (the app falls back from fp16 to fp32).
-      const files = new RegExp(`/models/(${[META.onnx.file, META.onnx_fp16?.file].filter(Boolean).map((f) => f.replace(/[.*+?^${}()|[\]\\]/g, '\\$&')).join('|')})$`);
+      const files = new RegExp(`/models/(${[META.onnx.file, META.onnx_fp16?.file].filter((f): f is string => !!f).map((f) => f.replace(/[.*+?^${}()|[\]\\]/g, '\\$&')).join('|')})$`);
       await page.route(files, (r) => (broken ? route(r) : r.continue()));
       try {
         await page.goto(`${server.url}?model=${MODEL}&backend=wasm`);
         await page.waitForSelector('#error:not([hidden])', { timeout: 60_000 });
-        const msg = await page.textContent('#error-text');
+        const msg = await text(page, '#error-text');
         assert.match(msg, label.startsWith('missing') ? /missing/ : /sha256/);
         await page.screenshot({ path: resolve(OUT, `e2e-error-${label.split(' ')[0]}.png`) });
         assert.equal(await page.isEnabled('#model'), true);
         broken = false;
         await page.click('#retry');
-        await page.waitForFunction(() => window.__actformer.last() !== null, null, { timeout: 60_000 });
+        await page.waitForFunction(() => window.__actformer!.last() !== null, null, { timeout: 60_000 });
         assert.equal(await page.isHidden('#error'), true);
       } finally {
         await context.close();
@@ -247,10 +260,10 @@ describe(`app on WASM (model ${MODEL})`, () => {
     const page = await context.newPage();
     try {
       await page.goto(`${server.url}?model=${MODEL}&backend=wasm&seed=3`);
-      await page.waitForFunction(() => !document.querySelector('#generate')?.disabled
+      await page.waitForFunction(() => !document.querySelector<HTMLButtonElement>('#generate')?.disabled
         && document.querySelector('#status-time')?.textContent !== '—', null, { timeout: 60_000 });
       assert.equal(await page.evaluate(() => typeof window.__actformer), 'undefined');
-      assert.match(await page.textContent('#status-time'), /ms/);
+      assert.match(await text(page, '#status-time'), /ms/);
     } finally {
       await context.close();
     }
@@ -259,16 +272,16 @@ describe(`app on WASM (model ${MODEL})`, () => {
   it('shows download progress while the model file arrives', async () => {
     const context = await newAppContext(browser, { viewport: { width: 1280, height: 800 } });
     const page = await context.newPage();
-    let release;
-    const gate = new Promise((r) => { release = r; });
+    let release: () => void = () => {};
+    const gate = new Promise<void>((r) => { release = r; });
     await page.route(/\/models\/[^/]+\.onnx$/, async (r) => { await gate; await r.continue(); });
     try {
       await page.goto(`${server.url}?model=${MODEL}&backend=wasm`);
       await page.waitForSelector('#loading:not([hidden])', { timeout: 30_000 });
-      assert.match(await page.textContent('#loading-text'), /Downloading|Loading/);
+      assert.match(await text(page, '#loading-text'), /Downloading|Loading/);
       assert.equal(await page.getAttribute('#progress', 'role'), 'progressbar');
       release();
-      await page.waitForFunction(() => window.__actformer.last() !== null, null, { timeout: 60_000 });
+      await page.waitForFunction(() => window.__actformer!.last() !== null, null, { timeout: 60_000 });
       assert.equal(await page.isHidden('#loading'), true);
     } finally {
       release();
@@ -298,16 +311,17 @@ describe(`app on WASM (model ${MODEL})`, () => {
     try {
       for (const id of manifest.models.filter((m) => m !== MODEL)) {
         await page.selectOption('#model', id);
-        await page.waitForFunction((m) => window.__actformer.last()?.modelId === m, id, { timeout: 60_000 });
+        await page.waitForFunction((m) => window.__actformer!.last()?.modelId === m, id, { timeout: 60_000 });
         assert.equal((await appState(page)).error, null);
       }
       // each model's FID stands beside the held-out floor from its metadata, never a self-comparison
       for (const id of manifest.models) {
         const ev = readMeta(id).evaluation;
-        if (!ev?.generated?.fid_heldout) continue;
+        const fid = ev?.generated?.fid_heldout?.mean, floor = ev?.real?.fid_heldout?.mean;
+        if (fid === undefined || floor === undefined) continue;
         await page.selectOption('#model', id);
-        const info = await page.textContent('#model-info');
-        assert.match(info, new RegExp(`FID ${ev.generated.fid_heldout.mean.toFixed(1)} vs held-out takes \\(real takes score ${ev.real.fid_heldout.mean.toFixed(1)} against each other`));
+        const info = await text(page, '#model-info');
+        assert.match(info, new RegExp(`FID ${fid.toFixed(1)} vs held-out takes \\(real takes score ${floor.toFixed(1)} against each other`));
       }
     } finally {
       await context.close();
@@ -321,7 +335,7 @@ describe('without WebGL', () => {
     try {
       const { page, context } = await openApp(noGl, server.url, { query: `?model=${MODEL}&backend=wasm` });
       assert.equal(await page.isVisible('#nowebgl'), true);
-      assert.match(await page.textContent('#nowebgl'), /WebGL/);
+      assert.match(await text(page, '#nowebgl'), /WebGL/);
       assert.notEqual(await last(page), null);
       assert.equal(await page.isEnabled('[data-download="json"]'), true);
       await page.screenshot({ path: resolve(OUT, 'e2e-nowebgl.png') });
@@ -333,29 +347,29 @@ describe('without WebGL', () => {
 });
 
 describe('WebGPU (headless Chromium with --enable-unsafe-webgpu)', () => {
-  let gpuBrowser;
+  let gpuBrowser: Browser | undefined;
   before(async () => { gpuBrowser = await launchBrowser({ webgpu: true }); });
   after(async () => { await gpuBrowser?.close(); });
 
   it('generates on WebGPU and matches WASM (B = 1)', async (t) => {
     const q = `?model=${MODEL}&action=${encodeURIComponent(ACTION.name)}&seed=2024&fp16=0`;
-    const { page, context, logs } = await openApp(gpuBrowser, server.url, { query: `${q}&backend=webgpu`, timeout: 240_000 });
+    const { page, context, logs } = await openApp(gpuBrowser!, server.url, { query: `${q}&backend=webgpu`, timeout: 240_000 });
     try {
       const st = await appState(page);
       if (st.backendInUse !== 'webgpu') {
-        const why = (await page.evaluate(() => window.__actformer.events.filter((e) => e.kind === 'backend').map((e) => e.text))).join('; ');
+        const why = (await page.evaluate(() => window.__actformer!.events.filter((e) => e.kind === 'backend').map((e) => e.text))).join('; ');
         const msg = `WebGPU is NOT available in this headless Chromium (${why || 'no reason logged'}); the WebGPU check did not run.`;
         console.warn(`\n*** ${msg}\n`);
         if (process.env.E2E_REQUIRE_WEBGPU === '1') assert.fail(msg);
         t.skip(msg);
         return;
       }
-      assert.match(await page.textContent('#status-backend'), /WebGPU/);
+      assert.match(await text(page, '#status-backend'), /WebGPU/);
       const gpu = await last(page);
       assert.equal(gpu.backend, 'webgpu');
       await page.locator('#view').screenshot({ path: resolve(OUT, 'e2e-webgpu-canvas.png') });
-      await page.evaluate(() => window.__actformer.setBackend('wasm'));
-      await page.evaluate(() => window.__actformer.generate());
+      await page.evaluate(() => window.__actformer!.setBackend('wasm'));
+      await page.evaluate(() => window.__actformer!.generate());
       const cpu = await last(page);
       assert.equal(cpu.backend, 'wasm');
       const diff = maxAbsDiff(gpu.joints, cpu.joints);
@@ -363,14 +377,14 @@ describe('WebGPU (headless Chromium with --enable-unsafe-webgpu)', () => {
       assert.ok(diff <= 1e-3, `WebGPU and WASM joints differ by ${diff} m\n${logs.join('\n')}`);
 
       // A lost WebGPU device: the next generation runs on WASM and the page says so.
-      await page.evaluate(() => window.__actformer.setBackend('webgpu'));
+      await page.evaluate(() => window.__actformer!.setBackend('webgpu'));
       assert.equal((await appState(page)).backendInUse, 'webgpu');
-      assert.equal(await page.evaluate(() => window.__actformer.loseWebGpuDevice()), true);
-      await page.evaluate(() => window.__actformer.generate({ seed: 2025 }));
+      assert.equal(await page.evaluate(() => window.__actformer!.loseWebGpuDevice()), true);
+      await page.evaluate(() => window.__actformer!.generate({ seed: 2025 }));
       const after = await last(page);
       assert.equal(after.backend, 'wasm');
       assert.match((await page.locator('.notice').allTextContents()).join('\n'), /WebAssembly|WASM/);
-      assert.match(await page.textContent('#status-backend'), /WASM/);
+      assert.match(await text(page, '#status-backend'), /WASM/);
       await page.screenshot({ path: resolve(OUT, 'e2e-webgpu-lost.png') });
     } finally {
       await context.close();

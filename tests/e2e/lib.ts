@@ -4,9 +4,10 @@
  */
 import { createReadStream, existsSync, mkdirSync, statSync } from 'node:fs';
 import { createServer } from 'node:http';
+import type { AddressInfo } from 'node:net';
 import { resolve, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { chromium } from 'playwright-core';
+import { chromium, type Browser, type BrowserContext, type BrowserContextOptions, type Page } from 'playwright-core';
 import { preview } from 'vite';
 
 export const ROOT = resolve(dirname(fileURLToPath(import.meta.url)), '../..');
@@ -29,15 +30,18 @@ export async function startPreview() {
     logLevel: 'warn',
     preview: { host: '127.0.0.1', port: 0, strictPort: false, open: false },
   });
-  const addr = server.httpServer.address();
+  const addr = server.httpServer.address() as AddressInfo;
   const url = `http://127.0.0.1:${addr.port}/`;
   return {
     url,
-    close: () => new Promise((res) => { server.httpServer.close(() => res()); server.httpServer.closeAllConnections?.(); }),
+    close: () => new Promise<void>((res) => {
+      server.httpServer.close(() => res());
+      (server.httpServer as { closeAllConnections?: () => void }).closeAllConnections?.();
+    }),
   };
 }
 
-const TYPES = { '.html': 'text/html', '.js': 'text/javascript', '.css': 'text/css', '.json': 'application/json', '.wasm': 'application/wasm', '.onnx': 'application/octet-stream' };
+const TYPES: Record<string, string> = { '.html': 'text/html', '.js': 'text/javascript', '.css': 'text/css', '.json': 'application/json', '.wasm': 'application/wasm', '.onnx': 'application/octet-stream' };
 
 /**
  * A bare static file server for dist/ mounted under a sub-path (like a GitHub Pages project site),
@@ -56,15 +60,15 @@ export async function startSubpathServer(prefix = '/some/sub/path/') {
     res.writeHead(200, { 'Content-Type': TYPES[ext] ?? 'application/octet-stream', 'Content-Length': statSync(file).size });
     createReadStream(file).pipe(res);
   });
-  await new Promise((r) => server.listen(0, '127.0.0.1', r));
+  await new Promise<void>((r) => server.listen(0, '127.0.0.1', () => r()));
   return {
-    url: `http://127.0.0.1:${server.address().port}${prefix}`,
-    close: () => new Promise((r) => { server.close(() => r()); server.closeAllConnections?.(); }),
+    url: `http://127.0.0.1:${(server.address() as AddressInfo).port}${prefix}`,
+    close: () => new Promise<void>((r) => { server.close(() => r()); server.closeAllConnections?.(); }),
   };
 }
 
 /** Launch headless Chromium; `webgpu: true` adds --enable-unsafe-webgpu (SwiftShader without a GPU). */
-export async function launchBrowser({ webgpu = false, extraArgs = [] } = {}) {
+export async function launchBrowser({ webgpu = false, extraArgs = [] as string[] } = {}): Promise<Browser> {
   const args = [
     '--no-sandbox', '--disable-background-networking', '--disable-component-update', '--disable-sync',
     '--no-first-run', '--disable-dev-shm-usage', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
@@ -83,18 +87,20 @@ export function resultsDir() {
  * A browser context whose pages install the app's test hook (window.__actformer): the page
  * exposes it only when this flag is set before its scripts run, never in production use.
  */
-export async function newAppContext(browser, options = {}) {
+export async function newAppContext(browser: Browser, options: BrowserContextOptions = {}): Promise<BrowserContext> {
   const context = await browser.newContext(options);
   await context.addInitScript(() => { window.__actformerTestHook = true; });
   return context;
 }
 
 /** Open the app and wait until it is ready (a motion generated, or an error shown). */
-export async function openApp(browser, url, { query = '', timeout = 90_000, viewport = { width: 1280, height: 800 } } = {}) {
+export interface OpenedApp { context: BrowserContext; page: Page; logs: string[]; external: string[] }
+
+export async function openApp(browser: Browser, url: string, { query = '', timeout = 90_000, viewport = { width: 1280, height: 800 } } = {}): Promise<OpenedApp> {
   const context = await newAppContext(browser, { viewport, acceptDownloads: true });
   const page = await context.newPage();
-  const logs = [];
-  const external = [];
+  const logs: string[] = [];
+  const external: string[] = [];
   page.on('request', (r) => {
     const u = r.url();
     if (!/^(data:|blob:|http:\/\/127\.0\.0\.1[:/])/.test(u)) external.push(u);
@@ -102,6 +108,6 @@ export async function openApp(browser, url, { query = '', timeout = 90_000, view
   page.on('console', (m) => logs.push(`[${m.type()}] ${m.text()}`));
   page.on('pageerror', (e) => logs.push(`[pageerror] ${e.message}`));
   await page.goto(url + query);
-  await page.waitForFunction(() => window.__actformer && (window.__actformer.isReady || window.__actformer.state().error), null, { timeout });
+  await page.waitForFunction(() => window.__actformer && (window.__actformer!.isReady || window.__actformer!.state().error), null, { timeout });
   return { context, page, logs, external };
 }
