@@ -489,7 +489,8 @@ async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort:
   }
 }
 
-function configureOrt(ort: OrtModule, opts: LoadOptions): void {
+/** The one place onnxruntime's environment is set: warnings off the console, WASM threads. */
+export function configureOrt(ort: OrtModule, opts: Pick<LoadOptions, 'numThreads'>): void {
   ort.env.logLevel = 'error';
   ort.env.wasm.numThreads = opts.numThreads ?? 1;
 }

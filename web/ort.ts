@@ -6,7 +6,7 @@
  * ORT at those bundled files. `warmUp()` opens a tiny session at page start so the .wasm
  * download + compile run in parallel with the model download.
  */
-import { hasWebGPU, type Backend, type OrtModule } from '../src/model';
+import { configureOrt, hasWebGPU, type Backend, type OrtModule } from '../src/model';
 import jsepWasmUrl from 'onnxruntime-web/ort-wasm-simd-threaded.jsep.wasm?url';
 import wasmOnlyUrl from 'onnxruntime-web/ort-wasm-simd-threaded.wasm?url';
 
@@ -27,8 +27,7 @@ function load(build: Build): Promise<OrtModule> {
   builds[build] ??= (async () => {
     const mod = (build === 'webgpu' ? await import('onnxruntime-web') : await import('onnxruntime-web/wasm')) as unknown as OrtModule;
     mod.env.wasm.wasmPaths = { wasm: abs(build === 'webgpu' ? jsepWasmUrl : wasmOnlyUrl) };
-    mod.env.wasm.numThreads = numThreads();
-    mod.env.logLevel = 'error';
+    configureOrt(mod, { numThreads: numThreads() });
     return mod;
   })();
   return builds[build]!;
