@@ -25,8 +25,6 @@ export const NTU_PARENTS: readonly number[] = (() => {
   return p;
 })();
 
-export const NUM_JOINTS = 25;
-export const FOOT_JOINTS = [14, 15, 18, 19] as const;
 
 export type Side = 'left' | 'right' | 'center';
 
@@ -192,23 +190,6 @@ export function boneLengths(m: Motion, parents: readonly number[]): Float64Array
     }
   }
   return out;
-}
-
-export interface Bounds { min: [number, number, number]; max: [number, number, number] }
-
-/** Axis-aligned bounds of joints over all frames of sample b (all samples when b is omitted). */
-export function motionBounds(m: Motion, b?: number): Bounds {
-  const data = b === undefined ? m.joints : sampleView(m, b);
-  const min: [number, number, number] = [Infinity, Infinity, Infinity];
-  const max: [number, number, number] = [-Infinity, -Infinity, -Infinity];
-  for (let i = 0; i < data.length; i += 3) {
-    for (let k = 0; k < 3; k++) {
-      const v = data[i + k];
-      if (v < min[k]) min[k] = v;
-      if (v > max[k]) max[k] = v;
-    }
-  }
-  return { min, max };
 }
 
 /** True when every value is finite. */
