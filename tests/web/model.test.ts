@@ -6,7 +6,7 @@ import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
 import { afterAll, beforeAll, describe, expect, it } from 'vitest';
 import { ActFormerModel, ModelLoadError, validateMeta, type ModelMeta, type Progress } from '../../src/model';
-import { metaErrors } from '../../src/schema';
+import { META_SCHEMA, metaErrors } from '../../src/schema';
 import { boneLengths, allFinite, type Motion } from '../../src/skeleton';
 import { availableModelIds, diskFetch, FIXTURES_DIR, goldenFixtures, loadOrtWeb, manifestIds, MODELS_DIR, readMeta } from './helpers';
 
@@ -246,5 +246,19 @@ describe('metadata contract (export/actformer/model_meta.schema.json)', () => {
     const meta = edited(readMeta(spec.base), c);
     expect(metaErrors(meta).join('\n')).toContain(c.error);
     expect(() => validateMeta(meta, 'edited.json')).toThrow(ModelLoadError);
+  });
+});
+
+describe('the ModelMeta type follows the schema', () => {
+  // A drift check between the hand-written interface and the schema it describes: the same
+  // top-level keys, and optional exactly where the schema does not require them.
+  const source = readFileSync(resolve(import.meta.dirname, '../../src/model.ts'), 'utf8');
+  const body = source.slice(source.indexOf('export interface ModelMeta {'));
+  const fields = [...body.slice(0, body.indexOf('\n}\n')).matchAll(/^ {2}(\w+)(\??):/gm)].map((m) => ({ key: m[1], optional: m[2] === '?' }));
+  const schema = META_SCHEMA;
+
+  it('has the schema\'s keys, optional where the schema says so', () => {
+    expect(fields.map((f) => f.key).sort()).toEqual(Object.keys(schema.properties!).sort());
+    expect(fields.filter((f) => !f.optional).map((f) => f.key).sort()).toEqual([...schema.required!].sort());
   });
 });
