@@ -132,6 +132,22 @@ export function layoutChanged(previous: GenerateResult | null, r: GenerateResult
   return !previous || previous.motion.batch !== r.motion.batch || previous.motion.persons !== r.motion.persons;
 }
 
+/** What a motion on screen was generated from. */
+export interface ShownState { model: string; action: number; seed: number; variations: number }
+
+/**
+ * Why the motion on screen is not what the controls and the URL say, in words for the page, or
+ * null when it is. `shown` is what produced the motion, `state` the current controls.
+ */
+export function staleReason(shown: ShownState | null, state: ShownState, label: (model: string, action: number) => string): string | null {
+  if (!shown) return null;
+  const same = shown.model === state.model && shown.action === state.action && shown.seed === state.seed
+    && shown.variations === state.variations;
+  if (same) return null;
+  const what = (s: ShownState) => `${label(s.model, s.action)}, seed ${s.seed}${s.variations > 1 ? ` ×${s.variations}` : ''}`;
+  return `Showing ${what(shown)} — not yet ${what(state)}.`;
+}
+
 export type Loader = (req: LoadRequest) => Promise<LoadedModel>;
 
 /**
@@ -146,6 +162,8 @@ export class AppController {
   /** The id being loaded, or null. */
   loadingId: string | null = null;
   last: GenerateResult | null = null;
+  /** The state `last` was generated from (null before the first motion). */
+  shown: ShownState | null = null;
   private loadedWithFp16 = true;
   private loadAbort: AbortController | null = null;
   private generation = 0;
@@ -234,6 +252,18 @@ export class AppController {
     return this.running;
   }
 
+  /** Whether a run is in flight or queued. */
+  get generating(): boolean { return this.running !== null; }
+
+  /** Why the motion on screen differs from the current state (null when it does not). */
+  staleReason(): string | null {
+    const label = (id: string, action: number) => {
+      const meta = this.catalogue.meta(id);
+      return `${meta?.title ?? id}: ${meta?.classes[action]?.label ?? `action ${action}`}`;
+    };
+    return staleReason(this.shown, this.state, label);
+  }
+
   /** Resolves when no run is in flight or queued. */
   async idle(): Promise<void> {
     while (this.running) await this.running;
@@ -258,6 +288,7 @@ export class AppController {
       if (my !== this.generation || this.model !== model) return;
       const previous = this.last;
       this.last = r;
+      this.shown = { model: model.id, action, seed, variations };
       ev.log?.('generate', `${model.id} class ${action} seed ${seed} ×${variations}: ${r.runMs.toFixed(1)} ms on ${r.backend}`);
       ev.result?.(r, previous);
     } catch (e) {

@@ -51,6 +51,9 @@ const ui = {
   viewport: $('viewport'),
   labels: $('labels'),
   notices: $('notices'),
+  stale: $('stale'),
+  staleText: $('stale-text'),
+  staleGenerate: $<HTMLButtonElement>('stale-generate'),
   loading: $('loading'),
   loadingText: $('loading-text'),
   progress: $('progress'),
@@ -88,7 +91,7 @@ function log(kind: string, text: string) {
 const app = new AppController(catalogue, (req) => ActFormerModel.load({
   baseUrl: MODELS_URL, getOrt, numThreads: numThreads(), ...req,
 }), {
-  busy: (busy) => setBusy(busy),
+  busy: (busy) => { setBusy(busy); updateStale(); },
   progress: (p, file) => showProgress(p, file),
   model: () => updateStatus(),
   result: (r, previous) => showResult(r, previous),
@@ -319,11 +322,27 @@ function showResult(r: GenerateResult, previous: GenerateResult | null) {
   updateDownloads();
   syncPlaybar();
   updateStatus();
+  updateStale();
 }
 
 function onStateChange() {
   writeUrl();
   if (ui.auto.checked) void generate();
+  updateStale();
+}
+
+/** Mark the view when it shows other motion than the controls and the URL say (and why). */
+function updateStale() {
+  const loading = app.loadingId !== null && app.last !== null;
+  // while generate-on-change is producing the new motion, the old one is about to be replaced
+  const reason = ui.auto.checked && app.generating ? null : app.staleReason();
+  const text = loading && app.shown?.model !== app.loadingId
+    ? `Showing the previous model's motion while ${catalogue.meta(app.loadingId!)?.title ?? app.loadingId} loads.`
+    : reason;
+  ui.stale.hidden = !text;
+  ui.staleText.textContent = text ?? '';
+  ui.staleGenerate.hidden = loading;
+  ui.stale.title = text ? 'The downloads export the motion on screen.' : '';
 }
 
 // ---- URL ------------------------------------------------------------------------------------
@@ -441,6 +460,7 @@ function bindUi() {
   ui.random.addEventListener('click', () => setSeed(randomSeed()));
   ui.variations.addEventListener('change', () => { state.variations = Number(ui.variations.value); selectedSample = 0; onStateChange(); });
   ui.generate.addEventListener('click', () => { commitSeedInput(); void generate(); });
+  ui.staleGenerate.addEventListener('click', () => void generate());
   ui.backend.addEventListener('change', async () => {
     state.backend = ui.backend.value as BackendChoice;
     writeUrl();

@@ -255,6 +255,25 @@ describe(`app on WASM (model ${MODEL})`, () => {
     });
   }
 
+  it('with generate-on-change off, a changed control marks the view out of date until Generate', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=21&backend=wasm` });
+    try {
+      assert.equal(await page.isHidden('#stale'), true);
+      await page.uncheck('#auto');
+      await page.fill('#seed', '22');
+      await page.press('#seed', 'Enter');
+      await page.waitForSelector('#stale:not([hidden])');
+      assert.match(await text(page, '#stale-text'), /seed 21 — not yet .*seed 22/);
+      assert.match(page.url(), /seed=22/);                 // the URL says 22, the mark says the view is 21
+      assert.deepEqual((await last(page)).seeds, [21]);
+      await page.click('#stale-generate');
+      await page.waitForSelector('#stale', { state: 'hidden' });
+      assert.deepEqual((await last(page)).seeds, [22]);
+    } finally {
+      await context.close();
+    }
+  });
+
   it('exposes no test hook to ordinary visitors, and still shows motion', async () => {
     const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
     const page = await context.newPage();

@@ -197,6 +197,21 @@ describe('generation requests', () => {
     expect(app.model?.id).toBe('b');
   });
 
+  it('knows when the motion on screen is not what the state says, and says which', async () => {
+    const { app } = await ready();
+    expect(app.staleReason()).toBeNull();                 // nothing shown yet
+    await app.generate();
+    expect(app.shown).toEqual({ model: 'a', action: 0, seed: 0, variations: 1 });
+    expect(app.staleReason()).toBeNull();
+    app.state.seed = 7;
+    app.state.action = 2;
+    expect(app.staleReason()).toBe('Showing A: Walk, seed 0 — not yet A: Bow, seed 7.');
+    app.state.variations = 3;
+    expect(app.staleReason()).toMatch(/not yet A: Bow, seed 7 ×3/);
+    await app.generate();
+    expect(app.staleReason()).toBeNull();
+  });
+
   it('tells whether the layout changed', () => {
     const r = (batch: number, persons: number) => ({ motion: { batch, persons } }) as unknown as GenerateResult;
     expect(layoutChanged(null, r(1, 1))).toBe(true);
