@@ -204,24 +204,28 @@ async function browserBench(flops) {
   const server = await startPreview();
   const results = [];
   try {
-    // Page load → first motion drawn, fresh browser context (empty cache) each time.
-    const plain = await launchBrowser();
-    const loads = [];
-    try {
-      for (let i = 0; i < LOADS; i++) {
-        const ctx = await newAppContext(plain, { viewport: { width: 1280, height: 800 } });
-        const page = await ctx.newPage();
-        await page.goto(`${server.url}?model=${MODEL}&seed=${i + 1}`);
-        await page.waitForFunction(() => window.__actformer?.firstMotionMs() != null, null, { timeout: 120_000 });
-        loads.push(await page.evaluate(() => ({ first: window.__actformer.firstMotionMs(), backend: window.__actformer.state().backendInUse })));
-        await ctx.close();
-      }
-    } finally {
-      await plain.close();
-    }
-    const firstMs = median(loads.map((l) => l.first));
+    // Page load → first motion drawn, fresh browser context (empty cache) each time, in automatic
+    // backend mode: without any WebGPU adapter, and with a software one (SwiftShader) present.
+    // The first motion must not depend on the adapter (WASM first, WebGPU timed afterwards).
     console.log(`Headless Chromium, vite preview on localhost (${server.url}):`);
-    console.log(`page load → first motion drawn: median ${firstMs.toFixed(0)} ms over ${LOADS} cold loads [${loads.map((l) => l.first.toFixed(0)).join(', ')}] (${loads[0]?.backend}; target < 2000 ms)`);
+    for (const [label, opts] of [['no WebGPU adapter', {}], ['software WebGPU adapter present', { webgpu: true }]]) {
+      const browser = await launchBrowser(opts);
+      const loads = [];
+      try {
+        for (let i = 0; i < LOADS; i++) {
+          const ctx = await newAppContext(browser, { viewport: { width: 1280, height: 800 } });
+          const page = await ctx.newPage();
+          await page.goto(`${server.url}?model=${MODEL}&seed=${i + 1}`);
+          await page.waitForFunction(() => window.__actformer?.firstMotionMs() != null, null, { timeout: 120_000 });
+          loads.push(await page.evaluate(() => ({ first: window.__actformer.firstMotionMs(), backend: window.__actformer.state().backendInUse })));
+          await ctx.close();
+        }
+      } finally {
+        await browser.close();
+      }
+      const firstMs = median(loads.map((l) => l.first));
+      console.log(`page load → first motion drawn, ${label}: median ${firstMs.toFixed(0)} ms over ${LOADS} cold loads [${loads.map((l) => l.first.toFixed(0)).join(', ')}] (${loads[0]?.backend}; target < 2000 ms)`);
+    }
 
     const gpu = await launchBrowser({ webgpu: true });
     try {

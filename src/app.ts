@@ -6,7 +6,7 @@
 import type { ExportContext } from './exporters';
 import {
   errorText, formatBytes, ModelLoadError,
-  type Backend, type BackendChoice, type BackendEvent, type GenerateResult, type ModelMeta, type Progress,
+  type Backend, type BackendChoice, type BackendEvent, type BackendTrial, type GenerateResult, type ModelMeta, type Progress,
 } from './model';
 import type { Skeleton } from './skeleton';
 import {
@@ -25,6 +25,8 @@ export interface LoadedModel {
   generate(classId: number, seed: number, batch?: number): Promise<GenerateResult>;
   setBackend(choice: BackendChoice): Promise<Backend>;
   dispose(): Promise<void>;
+  /** Time WebGPU against WASM and switch when WebGPU is faster and agrees (ActFormerModel has it). */
+  measureBackends?(classId: number, seed: number, batch?: number): Promise<BackendTrial>;
   /** The WebGPU device in use, if any (the browser tests destroy it to test the fall-back). */
   webgpuDevice?(): Promise<{ destroy(): void; lost: Promise<unknown> } | null>;
 }
@@ -54,7 +56,37 @@ export interface AppEvents {
   error?(message: string | null, retry?: () => void): void;
   notice?(text: string, level: 'warn' | 'info' | 'error'): void;
   backend?(e: BackendEvent): void;
+  /** The automatic backend measurement of the loaded model finished (or was remembered). */
+  trial?(t: BackendTrial): void;
   log?(kind: string, text: string): void;
+}
+
+/** Where the automatic backend choice is remembered per model file (localStorage in the page). */
+export interface BackendMemory {
+  get(key: string): BackendTrial | null;
+  set(key: string, trial: BackendTrial): void;
+}
+
+/** A BackendMemory over a Storage (localStorage); unreadable entries count as none. */
+export function storageMemory(storage: Pick<Storage, 'getItem' | 'setItem'> | null): BackendMemory {
+  const prefix = 'actformer:backend:';
+  return {
+    get: (key) => {
+      try {
+        const v = JSON.parse(storage?.getItem(prefix + key) ?? 'null') as BackendTrial | null;
+        return v && (v.chosen === 'wasm' || v.chosen === 'webgpu') ? v : null;
+      } catch {
+        return null;
+      }
+    },
+    set: (key, trial) => {
+      try {
+        storage?.setItem(prefix + key, JSON.stringify(trial));
+      } catch {
+        /* storage full or disabled: the next visit measures again */
+      }
+    },
+  };
 }
 
 export interface CatalogueEntry { id: string; meta?: ModelMeta; error?: string }
@@ -169,8 +201,20 @@ export class AppController {
   private generation = 0;
   private pending = false;
   private running: Promise<void> | null = null;
+  /** The backend measurement of the loaded model, once done or remembered. */
+  trial: BackendTrial | null = null;
+  private measuring: Promise<BackendTrial | null> | null = null;
 
-  constructor(readonly catalogue: Catalogue, private load: Loader, private events: AppEvents = {}) {}
+  constructor(
+    readonly catalogue: Catalogue, private load: Loader, private events: AppEvents = {},
+    private memory: BackendMemory = storageMemory(null),
+  ) {}
+
+  /** The key the backend choice of a model file is remembered under. */
+  static memoryKey(meta: ModelMeta, fp16: boolean): string {
+    const file = fp16 && meta.onnx_fp16 ? meta.onnx_fp16 : meta.onnx;
+    return `${meta.id}:${file.sha256.slice(0, 16)}`;
+  }
 
   /**
    * Make `id` the current model and load it unless it is already loaded with the current fp16
@@ -199,9 +243,14 @@ export class AppController {
     let lastPhase = '';
     let file = this.state.fp16 && meta.onnx_fp16 ? meta.onnx_fp16.file : meta.onnx.file;
     const fp16 = this.state.fp16;
+    // automatic choice: WASM first unless a measurement of this file chose WebGPU before
+    const remembered = this.state.backend === 'auto' ? this.memory.get(AppController.memoryKey(meta, fp16)) : null;
+    this.trial = remembered;
+    this.measuring = null;
+    const backend: BackendChoice = remembered?.chosen === 'webgpu' ? 'webgpu' : this.state.backend;
     try {
       const loaded = await this.load({
-        id, meta, backend: this.state.backend, allowFp16: fp16, signal: abort.signal,
+        id, meta, backend, allowFp16: fp16, signal: abort.signal,
         onProgress: (p) => {
           if (this.loadAbort !== abort) return;
           if (p.phase !== lastPhase) ev.log?.('load-phase', `${id}: ${p.phase}`);
@@ -215,6 +264,7 @@ export class AppController {
       void old?.dispose();
       this.model = loaded;
       this.loadedWithFp16 = fp16;
+      if (remembered) ev.trial?.(remembered);
       ev.log?.('model', `${id} loaded (${formatBytes(loaded.sizeBytes)}, ${loaded.backend})`);
       return true;
     } catch (e) {
@@ -269,11 +319,34 @@ export class AppController {
     while (this.running) await this.running;
   }
 
-  /** Switch the backend of the loaded model (and remember the choice for the next load). */
+  /** Switch the backend of the loaded model (a manual choice overrides the measured one). */
   async setBackend(choice: BackendChoice): Promise<Backend | null> {
     this.state.backend = choice;
     if (!this.model) return null;
-    return this.model.setBackend(choice);
+    const got = await this.model.setBackend(choice === 'auto' ? (this.trial?.chosen ?? 'wasm') : choice);
+    if (choice === 'auto' && !this.trial) void this.measure();
+    return got;
+  }
+
+  /**
+   * In automatic mode, once per model file: time WebGPU against WASM in the background (after the
+   * first motion is on screen) and keep the faster backend whose joints agree; remembered.
+   */
+  measure(): Promise<BackendTrial | null> {
+    const model = this.model;
+    if (!model?.measureBackends || this.state.backend !== 'auto' || this.trial) return Promise.resolve(this.trial);
+    this.measuring ??= (async () => {
+      const trial: BackendTrial = await model.measureBackends!(this.state.action, this.state.seed, 1).catch((e) => ({
+        adapter: '', kind: 'none' as const, batch: 1, chosen: model.backend, reason: `measurement failed: ${errorText(e)}`,
+      }));
+      if (this.model !== model) return null;
+      this.trial = trial;
+      this.memory.set(AppController.memoryKey(model.meta, this.loadedWithFp16), trial);
+      this.events.log?.('backend-trial', `${trial.reason}${trial.wasmMs !== undefined ? ` (WASM ${trial.wasmMs.toFixed(1)} ms, WebGPU ${trial.webgpuMs?.toFixed(1)} ms, max |Δ| ${trial.maxDiffM?.toExponential(1)} m)` : ''}`);
+      this.events.trial?.(trial);
+      return trial;
+    })();
+    return this.measuring;
   }
 
   private async generateOnce(): Promise<void> {
@@ -291,6 +364,7 @@ export class AppController {
       this.shown = { model: model.id, action, seed, variations };
       ev.log?.('generate', `${model.id} class ${action} seed ${seed} ×${variations}: ${r.runMs.toFixed(1)} ms on ${r.backend}`);
       ev.result?.(r, previous);
+      void this.measure();  // once per model, after its first motion is on screen
     } catch (e) {
       ev.log?.('generate-error', errorText(e));
       ev.notice?.(`Generation failed: ${errorText(e)}`, 'error');
@@ -302,6 +376,7 @@ export class AppController {
   private onBackendChange(e: BackendEvent) {
     this.events.log?.('backend', `${e.from ?? '-'} → ${e.to} (${e.cause}): ${e.reason}`);
     if (e.cause === 'fallback') this.events.notice?.(`Switched to WebAssembly: ${e.reason}.`, 'warn');
+    else if (e.cause === 'measured') this.events.notice?.(`Switched to WebGPU: ${e.reason}.`, 'info');
     else if (e.cause === 'initial' && e.to === 'wasm' && this.state.backend === 'webgpu') this.events.notice?.(`${e.reason}.`, 'warn');
     this.events.backend?.(e);
   }

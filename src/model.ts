@@ -85,8 +85,11 @@ export interface BackendEvent {
   from: Backend | null;
   to: Backend;
   reason: string;
-  /** initial: chosen at load; requested: setBackend(); fallback: WebGPU failed or its device was lost. */
-  cause: 'initial' | 'requested' | 'fallback';
+  /**
+   * initial: chosen at load; requested: setBackend(); fallback: WebGPU failed or its device was
+   * lost; measured: measureBackends() found WebGPU faster and in agreement with WASM.
+   */
+  cause: 'initial' | 'requested' | 'fallback' | 'measured';
 }
 
 export interface LoadOptions {
@@ -247,6 +250,47 @@ export async function hasWebGPU(): Promise<boolean> {
   }
 }
 
+export type AdapterKind = 'none' | 'software' | 'hardware';
+
+/**
+ * The WebGPU adapter the browser offers, and whether it is software (a fallback adapter such as
+ * SwiftShader or llvmpipe: much slower than WASM for a model this small).
+ */
+export async function webGpuAdapter(): Promise<{ kind: AdapterKind; description: string }> {
+  type Info = { vendor?: string; architecture?: string; device?: string; description?: string; isFallbackAdapter?: boolean };
+  type Adapter = { info?: Info; isFallbackAdapter?: boolean; requestAdapterInfo?: () => Promise<Info> };
+  const gpu = (globalThis.navigator as Navigator & { gpu?: { requestAdapter(): Promise<Adapter | null> } } | undefined)?.gpu;
+  if (!gpu) return { kind: 'none', description: 'no WebGPU in this browser' };
+  let adapter: Adapter | null = null;
+  try {
+    adapter = await gpu.requestAdapter();
+  } catch {
+    adapter = null;
+  }
+  if (!adapter) return { kind: 'none', description: 'no WebGPU adapter' };
+  const info: Info = adapter.info ?? (await adapter.requestAdapterInfo?.().catch(() => ({}))) ?? {};
+  const description = [info.vendor, info.architecture, info.device, info.description].filter(Boolean).join(' ') || 'unnamed adapter';
+  const software = !!(adapter.isFallbackAdapter || info.isFallbackAdapter)
+    || /swiftshader|llvmpipe|lavapipe|software|basic render/i.test(description);
+  return { kind: software ? 'software' : 'hardware', description };
+}
+
+/** What measureBackends() found: both timings (median ms per run), their agreement, the choice. */
+export interface BackendTrial {
+  adapter: string;
+  kind: AdapterKind;
+  batch: number;
+  wasmMs?: number;
+  webgpuMs?: number;
+  /** Largest joint difference between the two backends on the same input, metres. */
+  maxDiffM?: number;
+  chosen: Backend;
+  reason: string;
+}
+
+/** Joints must agree this closely (metres) before the page trusts WebGPU's output. */
+export const BACKEND_AGREEMENT_M = 1e-4;
+
 /**
  * A loaded generator. `generate()` runs are serialised; a failing WebGPU run (error, device lost,
  * non-finite output) switches the model to WASM, reports it via onBackendChange, and is retried.
@@ -353,6 +397,74 @@ export class ActFormerModel {
     return job;
   }
 
+  /**
+   * Time WebGPU against WASM on the same input and switch to WebGPU only when it is faster and its
+   * joints agree with WASM's within BACKEND_AGREEMENT_M. Skips software adapters. Runs in the
+   * generate queue, so it never overlaps a run; the model stays usable on WASM throughout.
+   */
+  measureBackends(classId = 0, seed = 1, batch = 1, runs = 3): Promise<BackendTrial> {
+    const job = this.queue.then(() => this.measureNow(classId, seed, batch, runs));
+    this.queue = job.catch(() => undefined);
+    return job;
+  }
+
+  private async measureNow(classId: number, seed: number, batch: number, runs: number): Promise<BackendTrial> {
+    const adapter = await webGpuAdapter();
+    const base = { adapter: adapter.description, kind: adapter.kind, batch };
+    if (this.backend !== 'wasm') return { ...base, chosen: this.backend, reason: 'already on WebGPU' };
+    if (adapter.kind !== 'hardware') {
+      const reason = adapter.kind === 'none' ? adapter.description : `software WebGPU adapter (${adapter.description}) skipped`;
+      return { ...base, chosen: 'wasm', reason };
+    }
+    let gpuOrt: OrtModule, gpuSession: OrtTypes.InferenceSession;
+    try {
+      gpuOrt = await this.opts.getOrt('webgpu');
+      configureOrt(gpuOrt, this.opts);
+      gpuSession = await gpuOrt.InferenceSession.create(this.bytes, { executionProviders: ['webgpu'], graphOptimizationLevel: 'all' });
+    } catch (e) {
+      return { ...base, chosen: 'wasm', reason: `WebGPU session failed (${errorText(e)})` };
+    }
+    const noise = seededNoise(seed, batch, this.meta.latent_size, this.meta.frames);
+    const time = async (ort: OrtModule, session: OrtTypes.InferenceSession) => {
+      const ms: number[] = [];
+      let joints = new Float32Array(0);
+      for (let i = 0; i <= runs; i++) {   // the first run warms up and is not counted
+        const r = await runOnce(ort, session, this.meta, classId, noise, batch);
+        if (i > 0) ms.push(r.runMs);
+        joints = r.joints as Float32Array<ArrayBuffer>;
+      }
+      ms.sort((a, b) => a - b);
+      return { ms: ms[ms.length >> 1], joints };
+    };
+    try {
+      const wasm = await time(this.ort, this.session);
+      const gpu = await time(gpuOrt, gpuSession);
+      let maxDiffM = 0;
+      for (let i = 0; i < wasm.joints.length; i++) maxDiffM = Math.max(maxDiffM, Math.abs(wasm.joints[i] - gpu.joints[i]));
+      if (!allFinite(gpu.joints)) maxDiffM = Number.POSITIVE_INFINITY;
+      const trial = { ...base, wasmMs: wasm.ms, webgpuMs: gpu.ms, maxDiffM };
+      const agree = maxDiffM <= BACKEND_AGREEMENT_M;
+      if (gpu.ms < wasm.ms && agree) {
+        const from = this.backend;
+        const reason = `WebGPU measured faster (${gpu.ms.toFixed(1)} vs ${wasm.ms.toFixed(1)} ms) and agrees with WASM`;
+        await this.session.release().catch(() => undefined);
+        Object.assign(this, { ort: gpuOrt, session: gpuSession, backend: 'webgpu' as Backend, backendReason: reason, deviceLost: null });
+        this.watchDevice();
+        this.opts.onBackendChange?.({ from, to: 'webgpu', reason, cause: 'measured' });
+        return { ...trial, chosen: 'webgpu', reason };
+      }
+      await gpuSession.release().catch(() => undefined);
+      const reason = !agree
+        ? `WebGPU disagrees with WASM by ${maxDiffM.toExponential(1)} m: staying on WASM`
+        : `WASM measured faster (${wasm.ms.toFixed(1)} vs ${gpu.ms.toFixed(1)} ms): staying on WASM`;
+      this.backendReason = reason;
+      return { ...trial, chosen: 'wasm', reason };
+    } catch (e) {
+      await gpuSession.release().catch(() => undefined);
+      return { ...base, chosen: 'wasm', reason: `WebGPU run failed (${errorText(e)})` };
+    }
+  }
+
   /** The GPUDevice onnxruntime uses, when on WebGPU (e.g. to watch or, in tests, destroy it). */
   async webgpuDevice(): Promise<{ destroy(): void; lost: Promise<unknown> } | null> {
     if (this.backend !== 'webgpu') return null;
@@ -400,27 +512,9 @@ export class ActFormerModel {
   }
 
   private async runSession(classId: number, noise: Float32Array, batch: number): Promise<{ joints: Float32Array; runMs: number }> {
-    const { Tensor } = this.ort;
-    const { latent_size: Z, frames: T, persons: P } = this.meta;
-    const J = this.meta.joints.length;
-    const feeds = {
-      class_id: new Tensor('int64', BigInt64Array.from({ length: batch }, () => BigInt(classId)), [batch]),
-      noise: new Tensor('float32', noise, [batch, Z, T]),
-    };
-    const t0 = now();
-    const results = await this.session.run(feeds);
-    const runMs = now() - t0;
-    const out = results.joints ?? results[this.session.outputNames[0]];
-    const want = [batch, P, T, J, 3];
-    if (out?.dims.length !== 5 || out.dims.some((d, i) => Number(d) !== want[i])) {
-      throw new Error(`model output "joints" has shape [${out?.dims.join(', ')}], expected [${want.join(', ')}]`);
-    }
-    // Copy out of ORT's buffers (WebGPU tensors must be downloaded; WASM views may be reused).
-    const data = out.location === 'gpu-buffer' ? await out.getData(true) : out.data;
-    const joints = Float32Array.from(data as Float32Array);
-    for (const t of Object.values(results)) t.dispose?.();
-    if (this.backend === 'webgpu' && !allFinite(joints)) throw new Error('non-finite joints from WebGPU');
-    return { joints, runMs };
+    const out = await runOnce(this.ort, this.session, this.meta, classId, noise, batch);
+    if (this.backend === 'webgpu' && !allFinite(out.joints)) throw new Error('non-finite joints from WebGPU');
+    return out;
   }
 
   private async fallBackToWasm(reason: string): Promise<void> {
@@ -454,10 +548,39 @@ export class ActFormerModel {
   }
 }
 
+/** One session run: feeds from class and noise, shape-checked joints copied out of ORT's buffers. */
+async function runOnce(
+  ort: OrtModule, session: OrtTypes.InferenceSession, meta: ModelMeta, classId: number, noise: Float32Array, batch: number,
+): Promise<{ joints: Float32Array; runMs: number }> {
+  const { Tensor } = ort;
+  const { latent_size: Z, frames: T, persons: P } = meta;
+  const J = meta.joints.length;
+  const feeds = {
+    class_id: new Tensor('int64', BigInt64Array.from({ length: batch }, () => BigInt(classId)), [batch]),
+    noise: new Tensor('float32', noise, [batch, Z, T]),
+  };
+  const t0 = now();
+  const results = await session.run(feeds);
+  const runMs = now() - t0;
+  const out = results.joints ?? results[session.outputNames[0]];
+  const want = [batch, P, T, J, 3];
+  if (out?.dims.length !== 5 || out.dims.some((d, i) => Number(d) !== want[i])) {
+    throw new Error(`model output "joints" has shape [${out?.dims.join(', ')}], expected [${want.join(', ')}]`);
+  }
+  // Copy out of ORT's buffers (WebGPU tensors must be downloaded; WASM views may be reused).
+  const data = out.location === 'gpu-buffer' ? await out.getData(true) : out.data;
+  const joints = Float32Array.from(data as Float32Array);
+  for (const t of Object.values(results)) t.dispose?.();
+  return { joints, runMs };
+}
+
 async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort: OrtModule; session: OrtTypes.InferenceSession; backend: Backend; reason: string }> {
   const choice = opts.backend ?? 'auto';
   let reason = '';
-  if (choice !== 'wasm') {
+  if (choice === 'auto') {
+    // WASM first: fast to start and predictable; WebGPU is timed afterwards (measureBackends)
+    reason = 'WASM first; WebGPU is measured in the background';
+  } else if (choice === 'webgpu') {
     if (await hasWebGPU()) {
       try {
         const ort = await opts.getOrt('webgpu');
@@ -466,12 +589,12 @@ async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort:
           executionProviders: ['webgpu'],
           graphOptimizationLevel: 'all',
         });
-        return { ort, session, backend: 'webgpu', reason: choice === 'webgpu' ? 'WebGPU requested' : 'WebGPU adapter found' };
+        return { ort, session, backend: 'webgpu', reason: 'WebGPU requested' };
       } catch (e) {
         reason = `WebGPU session failed (${errorText(e)}), using WASM`;
       }
     } else {
-      reason = choice === 'webgpu' ? 'WebGPU requested but no adapter is available, using WASM' : 'no WebGPU adapter, using WASM';
+      reason = 'WebGPU requested but no adapter is available, using WASM';
     }
   } else {
     reason = 'WASM requested';

@@ -3,7 +3,7 @@
  * error handling. The library lives in src/; this file only wires it to the page.
  */
 import {
-  AppController, Catalogue, describeModel, exportContext, initialState, layoutChanged, type CatalogueEntry,
+  AppController, Catalogue, describeModel, exportContext, initialState, layoutChanged, storageMemory, type CatalogueEntry,
 } from '../src/app';
 import {
   exportBaseName, downloadBlob, motionToBvh, motionToGlb, motionToJson, motionToNpy, type ExportContext,
@@ -88,6 +88,14 @@ function log(kind: string, text: string) {
   if (events.length > 200) events.shift();
 }
 
+function safeLocalStorage(): Storage | null {
+  try {
+    return window.localStorage;
+  } catch {
+    return null;  // storage disabled (privacy settings): measure on every visit
+  }
+}
+
 const app = new AppController(catalogue, (req) => ActFormerModel.load({
   baseUrl: MODELS_URL, getOrt, numThreads: numThreads(), ...req,
 }), {
@@ -101,8 +109,9 @@ const app = new AppController(catalogue, (req) => ActFormerModel.load({
   },
   notice: (text, level) => notify(text, level),
   backend: () => updateStatus(),
+  trial: () => updateStatus(),
   log,
-});
+}, storageMemory(safeLocalStorage()));
 const state = app.state;
 
 // ---- Notices, loading, errors ---------------------------------------------------------------
@@ -150,7 +159,12 @@ function updateStatus() {
   const b = model?.backend;
   ui.statusBackend.textContent = b ? (b === 'webgpu' ? 'WebGPU' : 'WASM') : '—';
   ui.statusBackend.className = `chip ${b ?? ''}`;
-  ui.statusBackend.title = model ? `Inference backend: ${model.backendReason}` : 'Inference backend';
+  const t = app.trial;
+  const timings = t?.wasmMs !== undefined ? ` Measured on this device: WASM ${t.wasmMs.toFixed(1)} ms, WebGPU ${t.webgpuMs?.toFixed(1)} ms per run.` : '';
+  ui.statusBackend.title = model ? `Inference backend: ${model.backendReason}.${timings}` : 'Inference backend';
+  const auto = [...ui.backend.options].find((o) => o.value === 'auto');
+  if (auto) auto.text = t ? `Auto (${t.chosen === 'webgpu' ? 'WebGPU' : 'WASM'}, measured)` : 'Auto (the faster, measured)';
+  if (auto) auto.title = t ? `${t.reason}.${timings}` : 'WASM first; WebGPU is timed in the background and used only when faster';
   if (last) {
     const n = last.motion.batch;
     ui.statusTime.textContent = `${last.runMs.toFixed(1)} ms${n > 1 ? ` for ${n} (${(last.runMs / n).toFixed(1)} ms each)` : ''}`;

@@ -370,6 +370,27 @@ describe('WebGPU (headless Chromium with --enable-unsafe-webgpu)', () => {
   before(async () => { gpuBrowser = await launchBrowser({ webgpu: true }); });
   after(async () => { await gpuBrowser?.close(); });
 
+  it('automatic backend: the first motion is on WASM with a software adapter present, which is skipped', async () => {
+    const { page, context } = await openApp(gpuBrowser!, server.url, { query: `?model=${MODEL}&seed=8` });
+    try {
+      assert.equal((await last(page)).backend, 'wasm');
+      await page.waitForFunction(() => window.__actformer!.events.some((e) => e.kind === 'backend-trial'), null, { timeout: 60_000 });
+      const trial = await page.evaluate(() => window.__actformer!.events.find((e) => e.kind === 'backend-trial')!.text);
+      const adapter = await page.evaluate(async () => {
+        const gpu = (navigator as Navigator & { gpu?: { requestAdapter(): Promise<{ info?: { description?: string; architecture?: string } } | null> } }).gpu;
+        const a = await gpu?.requestAdapter();
+        return a ? `${a.info?.architecture ?? ''} ${a.info?.description ?? ''}` : 'none';
+      });
+      // SwiftShader here: skipped as software. On a machine with a real GPU the trial times both.
+      if (/swiftshader/i.test(adapter)) assert.match(trial, /software WebGPU adapter .* skipped/);
+      assert.equal((await appState(page)).backendInUse, /swiftshader/i.test(adapter) ? 'wasm' : (await appState(page)).backendInUse);
+      assert.match(await page.getAttribute('#status-backend', 'title') ?? '', /WASM first|measured|skipped|WebGPU/);
+      assert.match(await page.evaluate(() => document.querySelector<HTMLSelectElement>('#backend')!.options[0].text), /measured/);
+    } finally {
+      await context.close();
+    }
+  });
+
   it('generates on WebGPU and matches WASM (B = 1)', async (t) => {
     const q = `?model=${MODEL}&action=${encodeURIComponent(ACTION.name)}&seed=2024&fp16=0`;
     const { page, context, logs } = await openApp(gpuBrowser!, server.url, { query: `${q}&backend=webgpu`, timeout: 240_000 });

@@ -1,10 +1,10 @@
 /** The app controller without a page: first state from the URL, load cancellation, merged requests, model words. */
 import { describe, expect, it } from 'vitest';
 import {
-  AppController, Catalogue, describeModel, exportContext, initialState, layoutChanged,
+  AppController, Catalogue, describeModel, exportContext, initialState, layoutChanged, storageMemory,
   type LoadedModel, type LoadRequest,
 } from '../../src/app';
-import type { GenerateResult, ModelMeta } from '../../src/model';
+import type { BackendTrial, GenerateResult, ModelMeta } from '../../src/model';
 import { readParams } from '../../src/state';
 import { readMeta } from './helpers';
 
@@ -28,6 +28,12 @@ function deferred<T>() {
 
 /** A model whose runs resolve when the test says so, recording what they were asked. */
 class FakeModel implements LoadedModel {
+  trials = 0;
+  async measureBackends(): Promise<BackendTrial> {
+    this.trials++;
+    this.backend = 'webgpu';
+    return { adapter: 'test GPU', kind: 'hardware', batch: 1, wasmMs: 10, webgpuMs: 4, maxDiffM: 1e-6, chosen: 'webgpu', reason: 'WebGPU measured faster' };
+  }
   readonly skeleton = {} as LoadedModel['skeleton'];
   readonly sizeBytes = 1000;
   readonly fp16 = false;
@@ -218,6 +224,56 @@ describe('generation requests', () => {
     expect(layoutChanged(r(1, 1), r(1, 1))).toBe(false);
     expect(layoutChanged(r(1, 1), r(3, 1))).toBe(true);
     expect(layoutChanged(r(1, 1), r(1, 2))).toBe(true);
+  });
+});
+
+describe('backend by measurement', () => {
+  const mapStorage = () => {
+    const m = new Map<string, string>();
+    return { getItem: (k: string) => m.get(k) ?? null, setItem: (k: string, v: string) => { m.set(k, v); }, m };
+  };
+
+  it('in automatic mode measures once after the first motion, remembers it, and loads the chosen backend next time', async () => {
+    const storage = mapStorage();
+    const cat = catalogue(['a', meta('a')]);
+    const loads: LoadRequest[] = [];
+    const models: FakeModel[] = [];
+    const trials: BackendTrial[] = [];
+    const make = () => new AppController(cat, async (req) => {
+      loads.push(req);
+      const m = new FakeModel(req.meta);
+      models.push(m);
+      return m;
+    }, { trial: (t) => trials.push(t) }, storageMemory(storage));
+    const app = make();
+    await app.selectModel('a');
+    expect(loads[0].backend).toBe('auto');                 // WASM first
+    await app.generate();
+    await app.measure();
+    await app.generate();
+    expect(models[0].trials).toBe(1);                      // once per model file
+    expect(app.trial?.chosen).toBe('webgpu');
+    expect([...storage.m.keys()]).toEqual([`actformer:backend:${AppController.memoryKey(meta('a'), true)}`]);
+    const again = make();                                  // a later visit
+    await again.selectModel('a');
+    expect(loads[1].backend).toBe('webgpu');
+    await again.generate();
+    expect(models[1].trials).toBe(0);
+    expect(trials.map((t) => t.chosen)).toEqual(['webgpu', 'webgpu']);
+  });
+
+  it('a manual backend is not measured; unreadable memory counts as none', async () => {
+    const storage = mapStorage();
+    storage.setItem(`actformer:backend:${AppController.memoryKey(meta('a'), true)}`, '{not json');
+    const cat = catalogue(['a', meta('a')]);
+    const models: FakeModel[] = [];
+    const app = new AppController(cat, async (req) => { const m = new FakeModel(req.meta); models.push(m); return m; }, {}, storageMemory(storage));
+    app.state.backend = 'wasm';
+    await app.selectModel('a');
+    await app.generate();
+    await app.measure();
+    expect(models[0].trials).toBe(0);
+    expect(app.trial).toBeNull();
   });
 });
 

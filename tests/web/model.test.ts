@@ -4,8 +4,8 @@
  */
 import { readFileSync } from 'node:fs';
 import { resolve } from 'node:path';
-import { afterAll, beforeAll, describe, expect, it } from 'vitest';
-import { ActFormerModel, ModelLoadError, validateMeta, type ModelMeta, type Progress } from '../../src/model';
+import { afterAll, beforeAll, describe, expect, it, vi } from 'vitest';
+import { ActFormerModel, ModelLoadError, validateMeta, webGpuAdapter, type ModelMeta, type Progress } from '../../src/model';
 import { META_SCHEMA, metaErrors } from '../../src/schema';
 import { boneLengths, allFinite, type Motion } from '../../src/skeleton';
 import { availableModelIds, diskFetch, FIXTURES_DIR, goldenFixtures, loadOrtWeb, manifestIds, MODELS_DIR, readMeta } from './helpers';
@@ -260,5 +260,38 @@ describe('the ModelMeta type follows the schema', () => {
   it('has the schema\'s keys, optional where the schema says so', () => {
     expect(fields.map((f) => f.key).sort()).toEqual(Object.keys(schema.properties!).sort());
     expect(fields.filter((f) => !f.optional).map((f) => f.key).sort()).toEqual([...schema.required!].sort());
+  });
+});
+
+describe('WebGPU adapter kinds (backend by measurement)', () => {
+  const withGpu = async (adapter: unknown) => {
+    vi.stubGlobal('navigator', { gpu: { requestAdapter: async () => adapter } });
+    try {
+      return await webGpuAdapter();
+    } finally {
+      vi.unstubAllGlobals();
+    }
+  };
+
+  it('tells software adapters from hardware ones', async () => {
+    expect((await withGpu({ info: { vendor: 'google', architecture: 'swiftshader', description: 'SwiftShader Device' } })).kind).toBe('software');
+    expect((await withGpu({ isFallbackAdapter: true, info: { vendor: 'x' } })).kind).toBe('software');
+    expect((await withGpu({ info: { vendor: 'mesa', description: 'llvmpipe (LLVM 17.0.6, 256 bits)' } })).kind).toBe('software');
+    expect((await withGpu({ info: { vendor: 'nvidia', architecture: 'ada' } })).kind).toBe('hardware');
+    expect((await withGpu(null)).kind).toBe('none');
+  });
+
+  it.runIf(!!ids[0])('without an adapter the measurement keeps WASM and says why', async () => {
+    const { base, fetch } = diskFetch();
+    const model = await ActFormerModel.load({ baseUrl: base, id: ids[0], fetch, getOrt: loadOrtWeb });
+    try {
+      expect(model.backend).toBe('wasm');
+      const trial = await model.measureBackends(0, 1, 1);
+      expect(trial).toMatchObject({ kind: 'none', chosen: 'wasm' });
+      expect(model.backend).toBe('wasm');
+      expect((await model.generate(0, 1, 1)).motion.batch).toBe(1);   // still usable
+    } finally {
+      await model.dispose();
+    }
   });
 });
