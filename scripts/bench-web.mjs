@@ -196,10 +196,8 @@ async function nodeBench() {
 }
 
 async function browserBench(flops) {
-  if (!existsSync(join(ROOT, 'dist/index.html'))) {
-    console.log('dist/ missing: building…');
-    execFileSync('npx', ['vite', 'build', '--logLevel', 'warn'], { cwd: ROOT, stdio: 'inherit' });
-  }
+  // always build: a stale dist/ would time yesterday's page
+  execFileSync('npx', ['vite', 'build', '--logLevel', 'warn'], { cwd: ROOT, stdio: 'inherit' });
   const { launchBrowser, newAppContext, startPreview } = await import('../tests/e2e/lib.ts');
   const server = await startPreview();
   const results = [];

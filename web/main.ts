@@ -638,9 +638,11 @@ async function start() {
   let runtimeStarted!: () => void;
   const runtimeFetching = new Promise<void>((r) => (runtimeStarted = r));
   void (async () => {
+    // Automatic mode starts on WASM (WebGPU is timed after the first motion), so only an explicit
+    // ?backend=webgpu fetches the larger WebGPU runtime up front.
     const t0 = performance.now();
-    const gpu = backendParam.value !== 'wasm' && await probeWebGPU();
-    log('webgpu-probe', `${gpu ? 'adapter found' : 'no adapter'} (${Math.round(performance.now() - t0)} ms)`);
+    const gpu = backendParam.value === 'webgpu' && await probeWebGPU();
+    if (backendParam.value === 'webgpu') log('webgpu-probe', `${gpu ? 'adapter found' : 'no adapter'} (${Math.round(performance.now() - t0)} ms)`);
     const warm = warmUp(gpu ? 'webgpu' : 'wasm');
     void warm.started.then(runtimeStarted);
     await warm.done;
