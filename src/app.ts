@@ -119,30 +119,34 @@ export function initialState(params: RawParams, catalogue: Catalogue, randomSeed
   return { state: { model, action, seed, variations, backend, fp16: params.fp16 !== '0' }, notices };
 }
 
-/** The words the page shows about a model: an info line (with its tooltip) and the data credit. */
+const plural = (n: number, word: string) => `${n.toLocaleString()} ${word}${n === 1 ? '' : 's'}`;
+
+/**
+ * The words the page shows about a model, in plain language: an info line, its details (the
+ * tooltip: what the score is and its reference) and the data credit.
+ */
 export function describeModel(meta: ModelMeta): { info: string; infoTitle: string; credit: string } {
-  const persons = `${meta.persons} person${meta.persons > 1 ? 's' : ''}`;
+  const persons = plural(meta.persons, 'person');
   const secs = (meta.frames / meta.fps).toFixed(1);
   const steps = meta.training?.steps;
-  const train = steps ? ` · trained ${steps.toLocaleString()} steps` : steps === 0 ? ' · untrained' : '';
+  const train = steps ? ` · trained ${plural(steps, 'step')}` : steps === 0 ? ' · untrained' : '';
   // the headline number, always beside the reference it must be read against: real held-out
   // takes scored against disjoint real takes (protocol v2), never a set compared with itself
   const ev = meta.evaluation ?? {};
   const fid = ev.generated?.fid_heldout?.mean, floor = ev.real?.fid_heldout?.mean;
-  let score = '';
+  let score = '', details = '';
   if (typeof fid === 'number' && typeof floor === 'number') {
     const n = ev.protocol?.class_names?.length;
-    score = ` · FID ${fid.toFixed(1)} vs held-out takes (real takes score ${floor.toFixed(1)} against each other: ${(fid / floor).toFixed(1)}× that floor${n ? `, ${n} classes` : ''})`;
+    score = ` · motion quality score ${fid.toFixed(1)}, where real motion scores ${floor.toFixed(1)} (lower is better)`;
+    details = `Motion quality score: the FID between features of generated clips and of real takes the model never saw${n ? ` (${plural(n, 'action')})` : ''}; lower is better. Its yardstick is the held-out floor: real takes scored against other unseen real takes give ${floor.toFixed(1)}, so this model is at ${(fid / floor).toFixed(1)}× that floor.`;
   }
   const sigma = meta.postprocess?.smooth_root_sigma_frames;
-  const filter = sigma ? ` · root low-pass σ ${sigma} frames` : '';
+  if (sigma) details += `${details ? ' ' : ''}The root trajectory is smoothed inside the model (Gaussian, σ ${sigma} frames).`;
   const d = meta.dataset ?? {};
   const licence = d.licence ?? d.license;
   return {
-    info: `${persons} · ${meta.frames} frames (${secs} s at ${meta.fps} fps) · ${meta.classes.length} actions${train}${score}${filter}`,
-    infoTitle: score
-      ? 'FID: distance between the motion features of generated and real clips, lower is better. Its yardstick is the held-out floor: real takes the model never saw, scored against other unseen real takes.'
-      : '',
+    info: `${persons} · ${secs} s clips at ${meta.fps} fps · ${plural(meta.classes.length, 'action')}${train}${score}`,
+    infoTitle: details,
     credit: `Motion data: ${d.name ?? 'unknown dataset'}${d.attribution ? ` — ${d.attribution}` : ''}${licence ? ` (licence: ${licence})` : ''}.`,
   };
 }

@@ -259,6 +259,8 @@ async function loadCatalogue(): Promise<void> {
 function fillActions(meta: ModelMeta) {
   ui.action.replaceChildren(...meta.classes.map((c) => new Option(c.label || c.name, String(c.index))));
   ui.action.disabled = false;
+  // with one action there is nothing to step through
+  ui.actionPrev.disabled = ui.actionNext.disabled = meta.classes.length < 2;
   ui.action.value = String(state.action);
 }
 

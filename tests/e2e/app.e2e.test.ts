@@ -340,7 +340,7 @@ describe(`app on WASM (model ${MODEL})`, () => {
         if (fid === undefined || floor === undefined) continue;
         await page.selectOption('#model', id);
         const info = await text(page, '#model-info');
-        assert.match(info, new RegExp(`FID ${fid.toFixed(1)} vs held-out takes \\(real takes score ${floor.toFixed(1)} against each other`));
+        assert.ok(info.includes(`motion quality score ${fid.toFixed(1)}, where real motion scores ${floor.toFixed(1)} (lower is better)`), info);
       }
     } finally {
       await context.close();

@@ -282,17 +282,18 @@ describe('words about a model', () => {
     const m = readMeta('bandai-1p');
     const text = describeModel(m);
     const ev = m.evaluation as { generated: { fid_heldout: { mean: number } }; real: { fid_heldout: { mean: number } } };
-    expect(text.info).toContain(`FID ${ev.generated.fid_heldout.mean.toFixed(1)} vs held-out takes`);
-    expect(text.info).toContain(`real takes score ${ev.real.fid_heldout.mean.toFixed(1)} against each other`);
-    expect(text.infoTitle).toMatch(/held-out floor/);
+    expect(text.info).toContain(`motion quality score ${ev.generated.fid_heldout.mean.toFixed(1)}, where real motion scores ${ev.real.fid_heldout.mean.toFixed(1)} (lower is better)`);
+    expect(text.info).toContain('16 actions');
+    expect(text.infoTitle).toMatch(/FID .*never saw.*held-out floor/);
+    expect(describeModel({ ...m, classes: m.classes.slice(0, 1) }).info).toContain(' 1 action ');
     expect(text.credit).toContain(m.dataset!.name!);
   });
 
   it('says nothing about quality when there is no evaluation', () => {
     const text = describeModel({ ...meta('x'), evaluation: undefined, training: { steps: 0 } });
-    expect(text.info).not.toMatch(/FID/);
+    expect(text.info).not.toMatch(/score/);
     expect(text.info).toContain('untrained');
-    expect(text.infoTitle).toBe('');
+    expect(text.infoTitle).not.toMatch(/FID/);
   });
 
   it('gives the exporters the class and the attribution', () => {
