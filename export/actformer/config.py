@@ -34,6 +34,10 @@ class ModelConfig:
     d_final_pad: int = 1            # time padding of the final conv (1: 3 windows at T = 60, the last frames covered)
     g_final_norm_sn: bool = True    # spectral norm on the generator's final LayerNorm (gain scaled to unit norm)
     init: str = "paper"             # paper: N(0, 0.02) weights, zero biases, LN gain N(1, 0.02) | torch: PyTorch defaults
+    # Beyond the paper (issue 13, off by default): the discriminator also reads, at every joint,
+    # each person's root offset to the partner (the mean of the others' roots), and its flow, so
+    # where the partners stand is as visible to it as a joint's own motion. Needs persons >= 2.
+    d_pair_features: bool = False
 
 
 # The networks as this project first built them (before issue 11). Checkpoints written before
@@ -127,6 +131,7 @@ def validate(cfg: Config):
         (m.d_flow in ("backward", "forward"), f"model.d_flow must be backward|forward, got {m.d_flow!r}"),
         (m.d_final_pad in (0, 1), f"model.d_final_pad must be 0 or 1, got {m.d_final_pad!r}"),
         (m.init in ("paper", "torch"), f"model.init must be paper|torch, got {m.init!r}"),
+        (not m.d_pair_features or m.persons >= 2, "model.d_pair_features needs model.persons >= 2 (a partner to relate to)"),
         (t.batch_size >= 1, "train.batch_size must be >= 1"),
         (t.lr_g > 0 and t.lr_d > 0, "train.lr_g and train.lr_d must be > 0"),
         (len(t.betas) == 2 and all(0 <= b < 1 for b in t.betas), "train.betas must be two floats in [0, 1)"),

@@ -65,6 +65,8 @@ class Discriminator(nn.Module):
         sn, per_joint = cfg.spectral_norm_d, cfg.d_spectral_norm == "joint"
         (adj0, _), (adj1, kept1), (adj2, kept2) = ntu_pyramid(3)
         in_ch = 2 * 3 * cfg.persons  # positions + motion flow, all persons per joint
+        if cfg.d_pair_features:
+            in_ch *= 2               # + each person's offset to the partner, and its flow
         self.layers = nn.ModuleList([
             NodeGraphConv(in_ch, 32, hop_kernel(adj0, list(range(25))), 5, 1, 2, True, sn, per_joint),
             NodeGraphConv(32, 64, hop_kernel(adj0, kept1), 4, 2, 1, False, sn, per_joint),     # 25 -> 11
@@ -90,8 +92,19 @@ class Discriminator(nn.Module):
             return torch.cat([zero, x[..., 1:] - x[..., :-1]], -1)
         return torch.cat([x[..., 1:] - x[..., :-1], zero], -1)
 
+    def pair_features(self, x):
+        """[B, P*3, 25, T] -> [B, P*3, 25, T]: each person's root offset to the mean of the other
+        persons' roots, the same at every joint (slot 0 of the canonical form holds the roots)."""
+        b, _, v, t = x.shape
+        p = self.cfg.persons
+        roots = x.view(b, p, 3, v, t)[:, :, :, 0]                    # [B, P, 3, T]
+        others = (roots.sum(1, keepdim=True) - roots) / (p - 1)
+        return (others - roots).reshape(b, p * 3, 1, t).expand(b, p * 3, v, t)
+
     def forward(self, x, class_id):
         """x: canonical motion [B, P*3, 25, T]; class_id [B] -> realness logits [B]."""
+        if self.cfg.d_pair_features:
+            x = torch.cat([x, self.pair_features(x)], 1)
         x = x.permute(0, 2, 1, 3)                                   # [B, V, C, T]
         h = torch.cat([x, self.motion_flow(x)], 2)
         for layer in self.layers:

@@ -371,6 +371,8 @@ def parse_args(argv=None):
                     help="paper: the official code's networks (the configs' default); legacy: this project's first "
                          "networks (per-joint spectral norm, forward flow, unpadded final conv, PyTorch init). "
                          "A fresh run only: a resumed run keeps its checkpoint's networks")
+    ap.add_argument("--pair-features", action="store_true",
+                    help="fresh runs: the discriminator also reads each person's offset to the partner (model.d_pair_features)")
     ap.add_argument("--finetune-from", metavar="CKPT",
                     help="start a new run from CKPT's weights (fresh optimisers and random streams, the step count goes on); "
                          "with --networks the discriminator takes that form, the generator keeps CKPT's")
@@ -430,6 +432,10 @@ def main(argv=None):
                                   f"networks; its weights cannot change architecture (start a fresh run)")
         elif args.networks == "legacy":
             use_legacy_networks(cfg)
+    if args.pair_features and not cfg.model.d_pair_features:
+        if resume_ckpt is not None or base_ckpt is not None:
+            raise ConfigError("--pair-features changes the discriminator's input: start a fresh run")
+        cfg.model.d_pair_features = True
     validate(cfg)  # the command line is checked like a config file ("train.d_steps must be >= 1")
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)

@@ -41,6 +41,8 @@ async function last(page: Page) {
   assert.ok(r, 'the page has generated no motion');
   return r;
 }
+/** Console errors and uncaught exceptions among a page's logs (openApp collects them). */
+const consoleErrors = (logs: string[]) => logs.filter((l) => l.startsWith('[error]') || l.startsWith('[pageerror]'));
 /** An element's text ('' when it has none). */
 const text = async (page: Page, selector: string) => (await page.textContent(selector)) ?? '';
 const attribute = async (page: Page, selector: string, name: string) => (await page.getAttribute(selector, name)) ?? '';
@@ -95,6 +97,7 @@ describe(`app on WASM (model ${MODEL})`, () => {
       await page.screenshot({ path: resolve(OUT, 'e2e-wasm-page.png') });
       const stats = await pixelStats(page, png);
       assert.ok(stats.variance > 40 && stats.colours > 20, `canvas looks blank: ${JSON.stringify(stats)}`);
+      assert.deepEqual(consoleErrors(logs), [], 'the console must stay free of errors');
     } finally {
       await context.close();
     }
@@ -415,6 +418,7 @@ describe('WebGPU (headless Chromium with --enable-unsafe-webgpu)', () => {
       const diff = maxAbsDiff(gpu.joints, cpu.joints);
       console.log(`WebGPU vs WASM max |Δ| = ${diff.toExponential(2)} m (WebGPU run ${gpu.runMs.toFixed(1)} ms, WASM ${cpu.runMs.toFixed(1)} ms)`);
       assert.ok(diff <= 1e-3, `WebGPU and WASM joints differ by ${diff} m\n${logs.join('\n')}`);
+      assert.deepEqual(consoleErrors(logs), [], 'onnxruntime and the page must not print errors on WebGPU either');
 
       // A lost WebGPU device: the next generation runs on WASM and the page says so.
       await page.evaluate(() => window.__actformer!.setBackend('webgpu'));

@@ -212,3 +212,26 @@ def test_bad_network_options_name_the_key(key, value, message):
     from actformer.config import from_dict
     with pytest.raises(ConfigError, match=message):
         from_dict({"model": {key: value}})
+
+
+def test_pair_features_give_the_discriminator_the_partner_offset():
+    """Option beyond the paper (issue 13): every joint also carries each person's root offset to
+    the partner; off by default, refused for one person, and the logit then reacts to the partners'
+    distance even with per-person motion unchanged."""
+    from actformer.config import from_dict
+    assert ModelConfig().d_pair_features is False
+    with pytest.raises(ConfigError, match="d_pair_features"):
+        from_dict({"model": {"persons": 1, "d_pair_features": True}})
+    cfg = ModelConfig(persons=2, num_classes=1, d_pair_features=True)
+    torch.manual_seed(0)
+    d = Discriminator(cfg).eval()
+    assert d.layers[0].conv.in_channels == 25 * 2 * 3 * 2 * 2
+    x = torch.randn(2, 6, 25, 60) * 0.1
+    feats = d.pair_features(x)
+    roots = x.view(2, 2, 3, 25, 60)[:, :, :, 0]
+    assert torch.allclose(feats.view(2, 2, 3, 25, 60)[:, 0, :, 7], roots[:, 1] - roots[:, 0])
+    assert torch.allclose(feats.view(2, 2, 3, 25, 60)[:, 1, :, 3], roots[:, 0] - roots[:, 1])
+    apart = x.clone()
+    apart[:, 3, 0] += 2.0                                    # person 2 two metres further along x
+    with torch.no_grad():
+        assert not torch.allclose(d(x, torch.zeros(2, dtype=torch.long)), d(apart, torch.zeros(2, dtype=torch.long)))
