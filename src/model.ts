@@ -420,7 +420,7 @@ export class ActFormerModel {
     try {
       gpuOrt = await this.opts.getOrt('webgpu');
       configureOrt(gpuOrt, this.opts);
-      gpuSession = await gpuOrt.InferenceSession.create(this.bytes, { executionProviders: ['webgpu'], graphOptimizationLevel: 'all' });
+      gpuSession = await gpuOrt.InferenceSession.create(this.bytes, sessionOptions('webgpu'));
     } catch (e) {
       return { ...base, chosen: 'wasm', reason: `WebGPU session failed (${errorText(e)})` };
     }
@@ -585,10 +585,7 @@ async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort:
       try {
         const ort = await opts.getOrt('webgpu');
         configureOrt(ort, opts);
-        const session = await ort.InferenceSession.create(bytes, {
-          executionProviders: ['webgpu'],
-          graphOptimizationLevel: 'all',
-        });
+        const session = await ort.InferenceSession.create(bytes, sessionOptions('webgpu'));
         return { ort, session, backend: 'webgpu', reason: 'WebGPU requested' };
       } catch (e) {
         reason = `WebGPU session failed (${errorText(e)}), using WASM`;
@@ -602,14 +599,20 @@ async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort:
   try {
     const ort = await opts.getOrt('wasm');
     configureOrt(ort, opts);
-    const session = await ort.InferenceSession.create(bytes, {
-      executionProviders: ['wasm'],
-      graphOptimizationLevel: 'all',
-    });
+    const session = await ort.InferenceSession.create(bytes, sessionOptions('wasm'));
     return { ort, session, backend: 'wasm', reason };
   } catch (e) {
     throw new ModelLoadError('session', `onnxruntime could not open the model: ${errorText(e)}`, undefined, { cause: e });
   }
+}
+
+/**
+ * Session options for a backend. logSeverityLevel 3 (errors only): the session's own logger prints
+ * warnings such as "Some nodes were not assigned to the preferred execution providers" (on WebGPU,
+ * shape ops run on the CPU by design) through console.error, which env.logLevel does not silence.
+ */
+export function sessionOptions(backend: Backend): OrtTypes.InferenceSession.SessionOptions {
+  return { executionProviders: [backend], graphOptimizationLevel: 'all', logSeverityLevel: 3 };
 }
 
 /** The one place onnxruntime's environment is set: warnings off the console, WASM threads. */

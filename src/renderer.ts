@@ -41,6 +41,8 @@ interface Layout {
   /** Per sample: x/z shift so each sample's mean root sits in its slot. */
   shift: Float32Array; // [B, 3]
   spacing: number;
+  /** Unit x/z direction of the row of samples (the screen's right axis of the framed view). */
+  axis: [number, number];
 }
 
 const UP = new THREE.Vector3(0, 1, 0);
@@ -57,7 +59,7 @@ export class MotionRenderer {
   private capacityFigures = 0;
   private motion: Motion | null = null;
   private skeleton: Skeleton | null = null;
-  private layout: Layout = { shift: new Float32Array(3), spacing: 2 };
+  private layout: Layout = { shift: new Float32Array(3), spacing: 2, axis: [1, 0] };
   private jointRadius = new Float32Array(0);
   private limbRadius = new Float32Array(0);
   /** Interpolated positions of the current frame [B, P, J, 3], render space. */
@@ -410,30 +412,35 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
 
   private computeLayout(m: Motion): Layout {
     const shift = new Float32Array(m.batch * 3);
+    // Variations stand in a row along the screen's right axis of the view frameCamera() picks,
+    // so that seed s, s+1, … read left to right whichever way the figures face.
+    const back = this.facing(m).applyAxisAngle(UP, m.batch > 1 ? 0.12 : 0.49);
+    const right = new THREE.Vector3(back.z, 0, -back.x).normalize();
     let width = 0.8;
     const centres: [number, number][] = [];
     for (let b = 0; b < m.batch; b++) {
-      let sx = 0, sz = 0, n = 0, minX = Infinity, maxX = -Infinity;
+      let sx = 0, sz = 0, n = 0, lo = Infinity, hi = -Infinity;
       for (let p = 0; p < m.persons; p++) {
         for (let t = 0; t < m.frames; t++) {
           const o = jointOffset(m, b, p, t, 0);
           sx += m.joints[o]; sz += m.joints[o + 2]; n++;
           for (let j = 0; j < m.numJoints; j++) {
-            const x = m.joints[o + j * 3];
-            if (x < minX) minX = x;
-            if (x > maxX) maxX = x;
+            const along = m.joints[o + j * 3] * right.x + m.joints[o + j * 3 + 2] * right.z;
+            if (along < lo) lo = along;
+            if (along > hi) hi = along;
           }
         }
       }
       centres.push([sx / n, sz / n]);
-      width = Math.max(width, maxX - minX);
+      width = Math.max(width, hi - lo);
     }
     const spacing = width + 0.6;
     for (let b = 0; b < m.batch; b++) {
-      shift[b * 3] = (b - (m.batch - 1) / 2) * spacing - centres[b][0];
-      shift[b * 3 + 2] = -centres[b][1];
+      const offset = (b - (m.batch - 1) / 2) * spacing;
+      shift[b * 3] = offset * right.x - centres[b][0];
+      shift[b * 3 + 2] = offset * right.z - centres[b][1];
     }
-    return { shift, spacing };
+    return { shift, spacing, axis: [right.x, right.z] };
   }
 
   private computeBounds(): void {
@@ -547,9 +554,10 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     if (!m || !this.labels.length) return;
     const w = this.canvas.clientWidth, h = this.canvas.clientHeight;
     const top = this.boundsCenter.y + this.boundsRadius * 0.5;
+    const [ax, az] = this.layout.axis;
     this.labels.forEach((el, b) => {
-      const x = (b - (m.batch - 1) / 2) * this.layout.spacing;
-      this.v0.set(x, Math.max(top, 2.0), this.boundsCenter.z).project(this.camera);
+      const offset = (b - (m.batch - 1) / 2) * this.layout.spacing;   // where computeLayout put sample b
+      this.v0.set(offset * ax, Math.max(top, 2.0), offset * az).project(this.camera);
       const visible = this.v0.z < 1;
       el.style.display = visible ? '' : 'none';
       el.style.transform = `translate(-50%, -100%) translate(${((this.v0.x + 1) / 2) * w}px, ${((1 - this.v0.y) / 2) * h}px)`;

@@ -6,7 +6,7 @@
  * ORT at those bundled files. `warmUp()` opens a tiny session at page start so the .wasm
  * download + compile run in parallel with the model download.
  */
-import { configureOrt, hasWebGPU, type Backend, type OrtModule } from '../src/model';
+import { configureOrt, hasWebGPU, sessionOptions, type Backend, type OrtModule } from '../src/model';
 import jsepWasmUrl from 'onnxruntime-web/ort-wasm-simd-threaded.jsep.wasm?url';
 import wasmOnlyUrl from 'onnxruntime-web/ort-wasm-simd-threaded.wasm?url';
 
@@ -51,7 +51,7 @@ export function warmUp(backend: Backend): { started: Promise<void>; done: Promis
     try {
       const ort = await getOrt(backend);
       const bytes = Uint8Array.from(atob(WARMUP_MODEL), (c) => c.charCodeAt(0));
-      const creating = ort.InferenceSession.create(bytes, { executionProviders: [backend] });
+      const creating = ort.InferenceSession.create(bytes, sessionOptions(backend));
       setTimeout(markStarted, 0); // create() has issued the .wasm fetch synchronously or in a microtask
       const s = await creating;
       await s.release();

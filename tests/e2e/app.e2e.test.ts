@@ -187,6 +187,11 @@ describe(`app on WASM (model ${MODEL})`, () => {
       assert.equal(batch.dims[0], 3);
       assert.deepEqual(batch.seeds, [4294967294, 4294967295, 0]);
       assert.equal(await page.locator('.figure-label').count(), 3);
+      // seeds read left to right on screen, whichever way the figures face
+      await page.waitForTimeout(300);
+      const labels = await page.$$eval('.figure-label', (els) => els.map((el) => ({ text: el.textContent ?? '', x: el.getBoundingClientRect().left })));
+      const byX = [...labels].sort((a, b) => a.x - b.x).map((l) => l.text);
+      assert.deepEqual(byX, ['seed 4294967294', 'seed 4294967295', 'seed 0']);
       await page.screenshot({ path: resolve(OUT, 'e2e-variations.png') });
       const n = batch.joints.length / 3;
       await page.evaluate(() => window.__actformer!.generate({ variations: 1, seed: 0 }));
