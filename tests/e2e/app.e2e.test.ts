@@ -282,6 +282,29 @@ describe(`app on WASM (model ${MODEL})`, () => {
     }
   });
 
+  for (const viewport of [{ width: 390, height: 844 }, { width: 360, height: 740 }]) {
+    it(`phone ${viewport.width}×${viewport.height}: no sideways scroll, the figure in view, downloads reachable`, async () => {
+      const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=12&backend=wasm`, viewport });
+      try {
+        const widths = await page.evaluate(() => ({ doc: document.documentElement.scrollWidth, body: document.body.scrollWidth, inner: innerWidth }));
+        assert.ok(widths.doc <= widths.inner && widths.body <= widths.inner, `page wider than the screen: ${JSON.stringify(widths)}`);
+        const view = await page.locator('#view').boundingBox();
+        assert.ok(view && view.y < viewport.height * 0.3 && view.y + view.height <= viewport.height && view.height > viewport.height * 0.4,
+          `the figure must be visible without scrolling: ${JSON.stringify(view)}`);
+        await page.screenshot({ path: resolve(OUT, `e2e-phone-${viewport.width}.png`) });
+        const json = page.locator('[data-download="json"]');
+        await json.scrollIntoViewIfNeeded();
+        assert.equal(await json.isVisible(), true);
+        const [dl] = await Promise.all([page.waitForEvent('download'), json.click()]);
+        assert.match(dl.suggestedFilename(), /\.json$/);
+        const footer = await page.locator('.footer').boundingBox();
+        assert.ok(footer && footer.y >= view!.y + view!.height, 'the footer must come after the view, not behind it');
+      } finally {
+        await context.close();
+      }
+    });
+  }
+
   it('exposes no test hook to ordinary visitors, and still shows motion', async () => {
     const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
     const page = await context.newPage();
