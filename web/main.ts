@@ -14,6 +14,7 @@ import {
 } from '../src/model';
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
+import { CanvasRecorder, webmType } from '../src/recorder';
 import { MotionRenderer, webglAvailable, WebGLUnavailableError } from '../src/renderer';
 import { PERSON_COLOURS } from '../src/skeleton';
 import type { ActformerHook } from '../src/hook';
@@ -211,6 +212,7 @@ function startRenderLoop() {
     }
     if (last) r.render();
     else r.renderIfChanged();
+    recording?.copyFrame();
     if (last && firstMotionAt === null) {
       firstMotionAt = performance.now();
       performance.mark('actformer:first-motion');
@@ -378,7 +380,7 @@ function currentExportContext(): ExportContext | null {
 function updateDownloads() {
   const m = app.last?.motion;
   const enabled = !!m && !!app.model;
-  ui.downloads.querySelectorAll('button').forEach((b) => { b.disabled = !enabled; });
+  ui.downloads.querySelectorAll('button').forEach((b) => { b.disabled = !enabled || (b.dataset.download === 'webm' && (!renderer || !webmType())); });
   ui.downloadSample.textContent = m && m.batch > 1 ? `(seed ${m.seeds[selectedSample]})` : '';
   const persons = m?.persons ?? 0;
   if (ui.downloadsBvh.childElementCount !== persons) {
@@ -410,6 +412,9 @@ async function download(kind: string, person = 0) {
     else if (kind === 'bvh') {
       const suffix = m.persons > 1 ? `_person${person + 1}` : '';
       downloadBlob(motionToBvh(m, ctx.skeleton, person, s), `${base}${suffix}.bvh`, 'text/plain');
+    } else if (kind === 'webm') {
+      await recordVideo(base);
+      return;
     } else if (kind === 'glb') {
       downloadBlob(await motionToGlb(m, ctx.skeleton, s, { colours: PERSON_COLOURS }), `${base}.glb`, 'model/gltf-binary');
     }
@@ -418,6 +423,34 @@ async function download(kind: string, person = 0) {
     notify(`Export failed: ${errorText(e)}`, 'error');
   }
 }
+
+/** Play the clip from its first frame and record the view for its duration (one pass, no loop). */
+async function recordVideo(base: string) {
+  if (!renderer) { notify('There is no 3D view to record (WebGL is unavailable).', 'error'); return; }
+  const button = ui.downloads.querySelector<HTMLButtonElement>('[data-download="webm"]')!;
+  button.disabled = true;
+  button.textContent = 'Recording…';
+  try {
+    player.seek(0);
+    player.playing = true;
+    renderer.setFrame(player.position);
+    syncPlaybar();
+    const seconds = player.frames / player.fps / player.speed;
+    recording = new CanvasRecorder(ui.canvas, 30);
+    await new Promise((r) => setTimeout(r, seconds * 1000));
+    const { blob, ms } = await recording.stop();
+    log('record', `${base}.webm: ${Math.round(ms)} ms recorded for a ${seconds.toFixed(2)} s clip, ${blob.size} bytes`);
+    downloadBlob(blob, `${base}.webm`, 'video/webm');
+  } catch (e) {
+    notify(`Recording failed: ${errorText(e)}`, 'error');
+  } finally {
+    recording = null;
+    button.textContent = 'Video';
+    updateDownloads();
+  }
+}
+/** The recording in progress: the render loop copies each drawn frame into it. */
+let recording: CanvasRecorder | null = null;
 
 // ---- Playback UI -----------------------------------------------------------------------------
 function syncPlaybar() {

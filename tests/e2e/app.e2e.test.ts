@@ -224,6 +224,25 @@ describe(`app on WASM (model ${MODEL})`, () => {
       const bvh = await grab('[data-download="bvh"][data-person="0"]');
       assert.ok(bvh.bytes.toString('utf8').startsWith('HIERARCHY\nROOT '));
       assert.equal(await page.locator('[data-download="bvh"]').count(), META.persons);
+      // a video of the view: WebM (EBML magic), recorded for the clip's duration from its first frame
+      const video = await grab('[data-download="webm"]');
+      assert.match(video.name, /\.webm$/);
+      assert.equal(video.bytes.subarray(0, 4).toString('hex'), '1a45dfa3');
+      // the browser itself decodes it: a picture of the view's size
+      const decoded = await page.evaluate(async (b64) => {
+        const blob = await (await fetch(`data:video/webm;base64,${b64}`)).blob();
+        const v = document.createElement('video');
+        v.muted = true;
+        v.src = URL.createObjectURL(blob);
+        await new Promise((ok, fail) => { v.onloadeddata = ok; v.onerror = () => fail(new Error('video does not decode')); });
+        return { width: v.videoWidth, height: v.videoHeight };
+      }, video.bytes.toString('base64'));
+      const canvasBox = await page.locator('#view').boundingBox();
+      assert.ok(decoded.width > 100 && decoded.height > 100, `decoded video ${JSON.stringify(decoded)} for a view of ${JSON.stringify(canvasBox)}`);
+      const rec = await page.evaluate(() => window.__actformer!.events.find((e) => e.kind === 'record')?.text ?? '');
+      const recordedMs = Number(/: (\d+) ms recorded/.exec(rec)?.[1]);
+      const clipMs = (META.frames / META.fps) * 1000;
+      assert.ok(Math.abs(recordedMs - clipMs) < 400, `recorded ${recordedMs} ms for a ${clipMs} ms clip (${rec})`);
     } finally {
       await context.close();
     }
