@@ -241,13 +241,7 @@ function concat(chunks: Uint8Array[], n: number): Uint8Array {
 
 /** WebGPU adapter present? (false in Node and in browsers without WebGPU) */
 export async function hasWebGPU(): Promise<boolean> {
-  const gpu = (globalThis.navigator as Navigator & { gpu?: { requestAdapter(): Promise<unknown> } } | undefined)?.gpu;
-  if (!gpu) return false;
-  try {
-    return (await gpu.requestAdapter()) != null;
-  } catch {
-    return false;
-  }
+  return (await webGpuAdapter()).kind !== 'none';
 }
 
 export type AdapterKind = 'none' | 'software' | 'hardware';
@@ -427,11 +421,11 @@ export class ActFormerModel {
     const noise = seededNoise(seed, batch, this.meta.latent_size, this.meta.frames);
     const time = async (ort: OrtModule, session: OrtTypes.InferenceSession) => {
       const ms: number[] = [];
-      let joints = new Float32Array(0);
+      let joints: Float32Array = new Float32Array(0);
       for (let i = 0; i <= runs; i++) {   // the first run warms up and is not counted
         const r = await runOnce(ort, session, this.meta, classId, noise, batch);
         if (i > 0) ms.push(r.runMs);
-        joints = r.joints as Float32Array<ArrayBuffer>;
+        joints = r.joints;
       }
       ms.sort((a, b) => a - b);
       return { ms: ms[ms.length >> 1], joints };

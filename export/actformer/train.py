@@ -118,6 +118,11 @@ def hardware_string():
 # ---------------------------------------------------------------------------------------------
 # The trainer
 
+def _cast_like(state, ref):
+    """A state dict with every tensor in the dtype of `ref`'s (fp16 snapshots into fp32 modules)."""
+    return {k: (v.to(ref[k].dtype) if torch.is_tensor(v) else v) for k, v in state.items()}
+
+
 class Trainer:
     def __init__(self, cfg: Config, dataset, out_dir: Path, rank=0, world_size=1, device="cpu"):
 
@@ -232,16 +237,18 @@ class Trainer:
             "lineage": self.lineage,
         }
 
-    def load_state(self, ckpt, source="checkpoint"):
-        def cast(sd, ref):
-            return {k: (v.to(ref[k].dtype) if torch.is_tensor(v) else v) for k, v in sd.items()}
-        self.G.load_state_dict(cast(ckpt["G"], self.G.state_dict()))
-        self.D.load_state_dict(cast(ckpt["D"], self.D.state_dict()))
+    def _load_generators(self, ckpt):
+        """G and its EMA from a checkpoint (an EMA missing there starts as G's effective weights)."""
+        self.G.load_state_dict(_cast_like(ckpt["G"], self.G.state_dict()))
         if self.G_ema is not None:
             if ckpt.get("G_ema") is not None:
-                self.G_ema.load_state_dict(cast(ckpt["G_ema"], self.G_ema.state_dict()))
+                self.G_ema.load_state_dict(_cast_like(ckpt["G_ema"], self.G_ema.state_dict()))
             else:
                 self.G_ema.load_state_dict(effective_state(self.G))
+
+    def load_state(self, ckpt, source="checkpoint"):
+        self._load_generators(ckpt)
+        self.D.load_state_dict(_cast_like(ckpt["D"], self.D.state_dict()))
         if ckpt.get("opt_g") is not None:
             self.opt_g.load_state_dict(ckpt["opt_g"])
             self.opt_d.load_state_dict(ckpt["opt_d"])
@@ -261,21 +268,14 @@ class Trainer:
         spectral norm, flow and padding over legacy weights): its raw weights carry over (same
         shapes) and its spectral-norm estimates are re-converged for the new form. The step count
         and loss history go on, so the run reports the training its weights have had in total."""
-        def cast(sd, ref):
-            return {k: (v.to(ref[k].dtype) if torch.is_tensor(v) else v) for k, v in sd.items()}
-        self.G.load_state_dict(cast(ckpt["G"], self.G.state_dict()))
-        if self.G_ema is not None:
-            if ckpt.get("G_ema") is not None:
-                self.G_ema.load_state_dict(cast(ckpt["G_ema"], self.G_ema.state_dict()))
-            else:
-                self.G_ema.load_state_dict(effective_state(self.G))
+        self._load_generators(ckpt)
         ref = self.D.state_dict()
         sn_buffers = {k for k in ref if k.endswith((".u", ".v")) and ".parametrizations." in k}
         weights = {k: v for k, v in ckpt["D"].items() if k not in sn_buffers}
         missing = sorted(set(ref) - sn_buffers - set(weights))
         if missing:
             raise ConfigError(f"--finetune-from {source}: its discriminator lacks {missing[:4]}; it was built for another model")
-        self.D.load_state_dict({**cast(weights, ref), **{k: ref[k] for k in sn_buffers}})
+        self.D.load_state_dict({**_cast_like(weights, ref), **{k: ref[k] for k in sn_buffers}})
         for mod in self.D.modules():
             plist = getattr(mod, "parametrizations", None)
             if plist is not None and "weight" in plist and isinstance(plist.weight[0], SpectralNorm):
