@@ -34,8 +34,16 @@ export function readMeta(id: string): ModelMeta {
 export function goldenFixtures(): { id: string; path: string }[] {
   if (!existsSync(FIXTURES_DIR)) return [];
   return readdirSync(FIXTURES_DIR)
-    .filter((f) => f.endsWith('-golden.json') && f !== 'noise-golden.json')
+    .filter((f) => f.endsWith('-golden.json') && f !== 'noise-golden.json' && !f.endsWith('-sequence-golden.json'))
     .map((f) => ({ id: f.slice(0, -'-golden.json'.length), path: resolve(FIXTURES_DIR, f) }));
+}
+
+/** `<id>-sequence-golden.json` files (sequences composed by Python from the ONNX model). */
+export function sequenceFixtures(): { id: string; path: string }[] {
+  if (!existsSync(FIXTURES_DIR)) return [];
+  return readdirSync(FIXTURES_DIR)
+    .filter((f) => f.endsWith('-sequence-golden.json'))
+    .map((f) => ({ id: f.slice(0, -'-sequence-golden.json'.length), path: resolve(FIXTURES_DIR, f) }));
 }
 
 /** A fetch() that serves files from MODELS_DIR for any URL under `base` (Node's fetch has no file://). */
