@@ -280,6 +280,9 @@ interface SequenceGolden {
 
 describe('sequence golden fixtures (Python vs onnxruntime-web WASM, <= 1e-4 m)', () => {
   const fixtures = sequenceFixtures().filter((g) => availableModelIds().includes(g.id));
+  it('exist for every shipped model', () => {
+    expect(fixtures.map((f) => f.id).sort()).toEqual([...availableModelIds()].sort());
+  });
   it.each(fixtures.map((f) => [f.id, f.path]))('%s', async (id, path) => {
     const golden = JSON.parse(readFileSync(path, 'utf8')) as SequenceGolden;
     expect(golden.id).toBe(id);
