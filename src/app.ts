@@ -8,9 +8,12 @@ import {
   errorText, formatBytes, ModelLoadError,
   type Backend, type BackendChoice, type BackendEvent, type BackendTrial, type GenerateResult, type ModelMeta, type Progress,
 } from './model';
-import type { Skeleton } from './skeleton';
 import {
-  resolveAction, resolveBackend, resolveModel, resolveSeed, resolveVariations, type AppState, type RawParams,
+  composeSequence, DEFAULT_SEQUENCE_OPTIONS, parseSequence, sequenceModel, type ChosenStep, type SequenceOptions,
+} from './sequence';
+import type { Motion, Skeleton } from './skeleton';
+import {
+  resolveAction, resolveBackend, resolveModel, resolveSeed, resolveSequence, resolveVariations, type AppState, type RawParams,
 } from './state';
 
 /** What the controller needs of a loaded model (ActFormerModel has it; tests pass fakes). */
@@ -50,8 +53,11 @@ export interface AppEvents {
   progress?(p: Progress | null, file: string): void;
   /** The model in use changed (null while a new one loads). */
   model?(model: LoadedModel | null): void;
-  /** A new motion from the current state, and the one it replaces (null for the first). */
-  result?(r: GenerateResult, previous: GenerateResult | null): void;
+  /**
+   * A new motion from the current state, and the one it replaces (null for the first). A
+   * sequence reports each time a step is in (r.sequence.complete false until the last).
+   */
+  result?(r: ShownResult, previous: ShownResult | null): void;
   /** A failure to show with a retry button; null clears it. */
   error?(message: string | null, retry?: () => void): void;
   notice?(text: string, level: 'warn' | 'info' | 'error'): void;
@@ -116,7 +122,14 @@ export function initialState(params: RawParams, catalogue: Catalogue, randomSeed
   const seed = take(resolveSeed(params.seed, randomSeed));
   const variations = take(resolveVariations(params.n));
   const backend = take(resolveBackend(params.backend));
-  return { state: { model, action, seed, variations, backend, fp16: params.fp16 !== '0' }, notices };
+  const sequence = meta ? take(resolveSequence(params.seq, meta.classes, meta.frames)) : '';
+  return {
+    state: {
+      model, action, seed, variations: sequence ? 1 : variations, backend, fp16: params.fp16 !== '0',
+      sequence, seqLoop: params.sloop === '1', seqInPlace: params.inplace === '1', seqFeet: params.feet === '1',
+    },
+    notices,
+  };
 }
 
 const plural = (n: number, word: string) => `${n.toLocaleString()} ${word}${n === 1 ? '' : 's'}`;
@@ -152,7 +165,7 @@ export function describeModel(meta: ModelMeta): { info: string; infoTitle: strin
 }
 
 /** What the exporters need to name and annotate a download of the model's motion. */
-export function exportContext(model: Pick<LoadedModel, 'meta' | 'skeleton'>, classId: number): ExportContext {
+export function exportContext(model: Pick<LoadedModel, 'meta' | 'skeleton'>, classId: number, sequence?: SequenceInfo): ExportContext {
   const meta = model.meta;
   const c = meta.classes[classId];
   const d = meta.dataset;
@@ -160,16 +173,46 @@ export function exportContext(model: Pick<LoadedModel, 'meta' | 'skeleton'>, cla
     modelId: meta.id, modelTitle: meta.title, className: c?.name, classLabel: c?.label,
     skeleton: model.skeleton, limbLengths: meta.limb_lengths,
     attribution: d ? [d.name, d.attribution, d.licence ?? d.license].filter(Boolean).join(' — ') : undefined,
+    sequence: sequence && {
+      text: sequence.text,
+      options: sequence.options,
+      steps: sequence.steps.map((s) => ({
+        class_id: s.action, class_name: meta.classes[s.action]?.name, seed: s.seed, frames: s.frames, start: s.start, pinned: s.pinned,
+      })),
+    },
   };
 }
 
+/** The sequence a motion was composed from. */
+export interface SequenceInfo {
+  text: string;
+  options: SequenceOptions;
+  steps: ChosenStep[];
+  /** False while later steps are still being generated. */
+  complete: boolean;
+}
+
+/** A motion on screen: a model run, or a composed sequence (then `sequence` is set). */
+export interface ShownResult extends GenerateResult { sequence?: SequenceInfo }
+
+/** The sequence options of a state. */
+export function sequenceOptions(state: AppState): SequenceOptions {
+  return { ...DEFAULT_SEQUENCE_OPTIONS, seed: state.seed, loop: state.seqLoop, inPlace: state.seqInPlace, footCleanup: state.seqFeet };
+}
+
 /** Whether a new motion is laid out differently (another batch size or person count) from the previous. */
-export function layoutChanged(previous: GenerateResult | null, r: GenerateResult): boolean {
+export function layoutChanged(previous: ShownResult | null, r: ShownResult): boolean {
   return !previous || previous.motion.batch !== r.motion.batch || previous.motion.persons !== r.motion.persons;
 }
 
-/** What a motion on screen was generated from. */
-export interface ShownState { model: string; action: number; seed: number; variations: number }
+/** What a motion on screen was generated from (sequence: its text and options, '' for a clip). */
+export interface ShownState { model: string; action: number; seed: number; variations: number; sequence?: string }
+
+/** The part of a state that decides the motion. */
+export function shownState(s: AppState): ShownState {
+  const seq = s.sequence ? `${s.sequence}${s.seqLoop ? ' loop' : ''}${s.seqInPlace ? ' in place' : ''}${s.seqFeet ? ' feet' : ''}` : '';
+  return { model: s.model, action: s.action, seed: s.seed, variations: s.variations, sequence: seq };
+}
 
 /**
  * Why the motion on screen is not what the controls and the URL say, in words for the page, or
@@ -177,10 +220,13 @@ export interface ShownState { model: string; action: number; seed: number; varia
  */
 export function staleReason(shown: ShownState | null, state: ShownState, label: (model: string, action: number) => string): string | null {
   if (!shown) return null;
-  const same = shown.model === state.model && shown.action === state.action && shown.seed === state.seed
-    && shown.variations === state.variations;
+  const seqOf = (s: ShownState) => s.sequence ?? '';
+  const same = shown.model === state.model && shown.seed === state.seed && seqOf(shown) === seqOf(state)
+    && (seqOf(state) !== '' || (shown.action === state.action && shown.variations === state.variations));
   if (same) return null;
-  const what = (s: ShownState) => `${label(s.model, s.action)}, seed ${s.seed}${s.variations > 1 ? ` ×${s.variations}` : ''}`;
+  const what = (s: ShownState) => seqOf(s)
+    ? `the sequence ${seqOf(s)}, seed ${s.seed}`
+    : `${label(s.model, s.action)}, seed ${s.seed}${s.variations > 1 ? ` ×${s.variations}` : ''}`;
   return `Showing ${what(shown)} — not yet ${what(state)}.`;
 }
 
@@ -193,11 +239,14 @@ export type Loader = (req: LoadRequest) => Promise<LoadedModel>;
  * extra run and the last state always wins.
  */
 export class AppController {
-  readonly state: AppState = { model: '', action: 0, seed: 0, variations: 1, backend: 'auto', fp16: true };
+  readonly state: AppState = {
+    model: '', action: 0, seed: 0, variations: 1, backend: 'auto', fp16: true,
+    sequence: '', seqLoop: false, seqInPlace: false, seqFeet: false,
+  };
   model: LoadedModel | null = null;
   /** The id being loaded, or null. */
   loadingId: string | null = null;
-  last: GenerateResult | null = null;
+  last: ShownResult | null = null;
   /** The state `last` was generated from (null before the first motion). */
   shown: ShownState | null = null;
   private loadedWithFp16 = true;
@@ -315,7 +364,7 @@ export class AppController {
       const meta = this.catalogue.meta(id);
       return `${meta?.title ?? id}: ${meta?.classes[action]?.label ?? `action ${action}`}`;
     };
-    return staleReason(this.shown, this.state, label);
+    return staleReason(this.shown, shownState(this.state), label);
   }
 
   /** Resolves when no run is in flight or queued. */
@@ -360,12 +409,20 @@ export class AppController {
     const my = ++this.generation;
     const { action, seed, variations } = this.state;
     ev.busy?.(true);
+    if (this.state.sequence) {
+      try {
+        await this.composeOnce(model, my);
+      } finally {
+        ev.busy?.(false);
+      }
+      return;
+    }
     try {
       const r = await model.generate(action, seed, variations);
       if (my !== this.generation || this.model !== model) return;
       const previous = this.last;
       this.last = r;
-      this.shown = { model: model.id, action, seed, variations };
+      this.shown = { model: model.id, action, seed, variations, sequence: '' };
       ev.log?.('generate', `${model.id} class ${action} seed ${seed} ×${variations}: ${r.runMs.toFixed(1)} ms on ${r.backend}`);
       ev.result?.(r, previous);
       void this.measure();  // once per model, after its first motion is on screen
@@ -374,6 +431,52 @@ export class AppController {
       ev.notice?.(`Generation failed: ${errorText(e)}`, 'error');
     } finally {
       ev.busy?.(false);
+    }
+  }
+
+  /**
+   * Compose the state's sequence: the first step is shown as soon as it is in, each later one
+   * as it arrives. A newer request (or another model) drops what is still coming.
+   */
+  private async composeOnce(model: LoadedModel, my: number): Promise<void> {
+    const ev = this.events;
+    const state = this.state, shown = shownState(state);
+    const t0 = performance.now();
+    const text = state.sequence, options = sequenceOptions(state);
+    const backend = model.backend;
+    let runMs = 0;
+    const seqModel = sequenceModel(model);
+    const run = seqModel.run;
+    seqModel.run = async (c, s, b) => {
+      const t = performance.now();
+      const j = await run(c, s, b);
+      runMs += performance.now() - t;
+      return j;
+    };
+    const deliver = (motion: Motion, steps: ChosenStep[], complete: boolean) => {
+      if (my !== this.generation || this.model !== model) return;
+      const previous = this.last;
+      this.last = { motion, ms: performance.now() - t0, runMs, backend, sequence: { text, options, steps, complete } };
+      this.shown = { ...shown, model: model.id };
+      ev.result?.(this.last, previous);
+    };
+    const abort = new AbortController();
+    try {
+      const steps = parseSequence(text, model.meta.classes, model.meta.frames, options.blend);
+      const r = await composeSequence(seqModel, steps, options, {
+        signal: abort.signal,
+        onPartial: (p) => {
+          if (my !== this.generation || this.model !== model) { abort.abort(); return; }
+          deliver(p.motion, p.steps, false);
+        },
+      });
+      deliver(r.motion, r.steps, true);
+      ev.log?.('sequence', `${model.id} ${text}: ${r.motion.frames} frames in ${(performance.now() - t0).toFixed(0)} ms (${runMs.toFixed(0)} ms of model runs)`);
+      void this.measure();
+    } catch (e) {
+      if (abort.signal.aborted) return;
+      ev.log?.('sequence-error', errorText(e));
+      ev.notice?.(`The sequence could not be made: ${errorText(e)}`, 'error');
     }
   }
 

@@ -24,6 +24,8 @@ export interface ExportContext {
   skeleton: Skeleton;
   limbLengths?: number[];
   attribution?: string;
+  /** Set when the motion is a composed sequence: its text, options and chosen steps. */
+  sequence?: MotionJson['sequence'];
 }
 
 // ------------------------------------------------------------------------------------------------
@@ -47,6 +49,12 @@ export interface MotionJson {
   parents: number[];
   limb_lengths?: number[];
   attribution?: string;
+  /** A composed sequence: its text form, options and the steps as chosen (start = first frame). */
+  sequence?: {
+    text: string;
+    options: object;
+    steps: { class_id: number; class_name?: string; seed: number; frames: number; start: number; pinned: boolean }[];
+  };
   /** [P][T][J][3] */
   joints: number[][][][];
 }
@@ -72,7 +80,7 @@ export function motionToJson(motion: Motion, ctx: ExportContext, sample = 0): st
     class_id: m.classId, class_name: ctx.className, class_label: ctx.classLabel, seed: m.seeds[0],
     fps: m.fps, frames: m.frames, persons: m.persons, units: 'm', up: 'y',
     joint_names: ctx.skeleton.names, parents: ctx.skeleton.parents, limb_lengths: ctx.limbLengths,
-    attribution: ctx.attribution, joints,
+    attribution: ctx.attribution, ...(ctx.sequence ? { sequence: ctx.sequence } : {}), joints,
   };
   return JSON.stringify(doc);
 }
@@ -479,6 +487,11 @@ export async function motionToGlb(motion: Motion, sk: Skeleton, sample = 0, opts
 // File names and browser download
 
 export function exportBaseName(ctx: ExportContext, motion: Motion, sample = 0): string {
+  if (ctx.sequence) {
+    const names = ctx.sequence.steps.map((s) => s.class_name ?? `class${s.class_id}`);
+    const short = [...names.slice(0, 4), ...(names.length > 4 ? [`and${names.length - 4}more`] : [])].join('-');
+    return `${ctx.modelId}_sequence_${short.replace(/[^A-Za-z0-9._-]+/g, '_')}_seed${motion.seeds[0]}`;
+  }
   const cls = (ctx.className ?? `class${motion.classId}`).replace(/[^A-Za-z0-9._-]+/g, '_').replace(/^_+|_+$/g, '');
   return `${ctx.modelId}_${cls || `class${motion.classId}`}_seed${motion.seeds[sample]}`;
 }

@@ -167,7 +167,7 @@ export function checkOptions(o: SequenceOptions, frames = Infinity): void {
 // The motion as canonical frames: per frame, for each person, slot 0 = root position and slot
 // j > 0 = unit direction from the parent (docs/contract.md, "Canonical skeleton"), float64.
 
-type Frame = Float64Array;
+type Frame = Float64Array<ArrayBuffer>;
 
 interface Shape { persons: number; numJoints: number; parents: readonly number[]; fkOrder: number[]; lengths: Float64Array }
 
@@ -442,7 +442,7 @@ function toMotion(frames: Frame[], sh: Shape, fps: number, classId: number, seed
 
 /** The finishing passes (steps 5 to 7) and FK, on a copy. */
 function finish(ext: Frame[], N: number, loopTheta: number | null, sh: Shape, opts: SequenceOptions): Frame[] {
-  let frames = ext.map((f) => f.slice());
+  let frames: Frame[] = ext.map((f) => f.slice());
   if (opts.inPlace) inPlace(frames, sh);
   if (loopTheta !== null) frames = closeLoop(frames, N, opts.blend, loopTheta, sh);
   if (opts.footCleanup) footCleanup(frames, sh);

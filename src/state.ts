@@ -1,9 +1,11 @@
 /**
- * The app's shareable state in the URL (?model=…&action=…&seed=…&n=…&backend=…), and how
+ * The app's shareable state in the URL (?model=…&action=…&seed=…&n=…&backend=…, and for a
+ * sequence &seq=walk:7,bye,bow&sloop=1&inplace=1&feet=1), and how
  * unknown or malformed values fall back to defaults with a notice. Framework-free.
  */
 import type { BackendChoice, ClassMeta } from './model';
 import { parseSeed } from './noise';
+import { DEFAULT_SEQUENCE_OPTIONS, formatSequence, parseSequence, SequenceError } from './sequence';
 
 export const MAX_VARIATIONS = 8;
 
@@ -16,6 +18,12 @@ export interface AppState {
   variations: number;
   backend: BackendChoice;
   fp16: boolean;
+  /** A sequence in its text form (docs/contract.md), '' for a single clip; seed is its seed S. */
+  sequence: string;
+  /** Sequence options: seamless loop, horizontal travel removed, foot contact cleanup. */
+  seqLoop: boolean;
+  seqInPlace: boolean;
+  seqFeet: boolean;
 }
 
 export interface RawParams {
@@ -25,12 +33,19 @@ export interface RawParams {
   n?: string;
   backend?: string;
   fp16?: string;
+  seq?: string;
+  sloop?: string;
+  inplace?: string;
+  feet?: string;
 }
 
 export function readParams(search: string): RawParams {
   const q = new URLSearchParams(search);
   const get = (k: string) => (q.has(k) ? (q.get(k) ?? '') : undefined);
-  return { model: get('model'), action: get('action'), seed: get('seed'), n: get('n'), backend: get('backend'), fp16: get('fp16') };
+  return {
+    model: get('model'), action: get('action'), seed: get('seed'), n: get('n'), backend: get('backend'), fp16: get('fp16'),
+    seq: get('seq'), sloop: get('sloop'), inplace: get('inplace'), feet: get('feet'),
+  };
 }
 
 export interface Resolved<T> { value: T; notice?: string }
@@ -79,6 +94,17 @@ export function resolveBackend(raw: string | undefined): Resolved<BackendChoice>
   return { value: 'auto', notice: `Backend “${clip(raw)}” is unknown; using automatic selection.` };
 }
 
+/** A sequence from the URL, as canonical text ('' when absent or unreadable, with a notice). */
+export function resolveSequence(raw: string | undefined, classes: ClassMeta[], frames: number): Resolved<string> {
+  if (raw === undefined || raw.trim() === '') return { value: '' };
+  try {
+    return { value: formatSequence(parseSequence(raw, classes, frames, DEFAULT_SEQUENCE_OPTIONS.blend), classes) };
+  } catch (e) {
+    const why = e instanceof SequenceError ? e.message : String(e);
+    return { value: '', notice: `The sequence in the link could not be read — ${why} Showing a single clip instead.` };
+  }
+}
+
 /** Query string for a state (action as its class name; defaults omitted). */
 export function writeParams(s: AppState, classes: ClassMeta[]): string {
   const q = new URLSearchParams();
@@ -90,7 +116,14 @@ export function writeParams(s: AppState, classes: ClassMeta[]): string {
   if (s.variations > 1) q.set('n', String(s.variations));
   if (s.backend !== 'auto') q.set('backend', s.backend);
   if (!s.fp16) q.set('fp16', '0');
-  return `?${q.toString()}`;
+  if (s.sequence) {
+    q.set('seq', s.sequence);
+    if (s.seqLoop) q.set('sloop', '1');
+    if (s.seqInPlace) q.set('inplace', '1');
+    if (s.seqFeet) q.set('feet', '1');
+  }
+  // ':' and ',' are legal in a query: keep the sequence readable in the address bar
+  return `?${q.toString().replace(/%3A/gi, ':').replace(/%2C/gi, ',')}`;
 }
 
 function clip(s: string, n = 40): string {

@@ -7,7 +7,7 @@ import {
   JOINT_STYLES, jointKind, NTU_PARENTS, NTU_SKELETON, PERSON_COLOURS, restDirection, skeletonFromMeta,
 } from '../../src/skeleton';
 import {
-  readParams, resolveAction, resolveBackend, resolveModel, resolveSeed, resolveVariations, writeParams, type AppState,
+  readParams, resolveAction, resolveBackend, resolveModel, resolveSeed, resolveSequence, resolveVariations, writeParams, type AppState,
 } from '../../src/state';
 
 const classes = [
@@ -18,7 +18,10 @@ const classes = [
 
 describe('URL state', () => {
   it('round-trips model, action (by name), seed, variations and backend', () => {
-    const s: AppState = { model: 'cmu-2p', action: 2, seed: 4294967295, variations: 4, backend: 'wasm', fp16: false };
+    const s: AppState = {
+      model: 'cmu-2p', action: 2, seed: 4294967295, variations: 4, backend: 'wasm', fp16: false,
+      sequence: '', seqLoop: false, seqInPlace: false, seqFeet: false,
+    };
     const q = writeParams(s, classes);
     expect(q).toBe('?model=cmu-2p&action=punch&seed=4294967295&n=4&backend=wasm&fp16=0');
     const p = readParams(q);
@@ -28,6 +31,25 @@ describe('URL state', () => {
     expect(resolveVariations(p.n)).toEqual({ value: 4 });
     expect(resolveBackend(p.backend)).toEqual({ value: 'wasm' });
     expect(writeParams({ ...s, variations: 1, backend: 'auto', fp16: true }, classes)).toBe('?model=cmu-2p&action=punch&seed=4294967295');
+  });
+  it('round-trips a sequence and its options, readable in the address bar', () => {
+    const s: AppState = {
+      model: 'cmu-2p', action: 0, seed: 12, variations: 1, backend: 'auto', fp16: true,
+      sequence: 'punch:7,hug,handshake:*:40', seqLoop: true, seqInPlace: false, seqFeet: true,
+    };
+    const q = writeParams(s, classes);
+    expect(q).toBe('?model=cmu-2p&action=handshake&seed=12&seq=punch:7,hug,handshake:*:40&sloop=1&feet=1');
+    const p = readParams(q);
+    expect(resolveSequence(p.seq, classes, 60)).toEqual({ value: 'punch:7,hug,handshake:*:40' });
+    expect([p.sloop, p.inplace, p.feet]).toEqual(['1', undefined, '1']);
+    // labels and indices are written back as names
+    expect(resolveSequence('Punch / slap:7,1', classes, 60)).toEqual({ value: 'punch:7,hug' });
+  });
+  it('a sequence in the link that cannot be read falls back to a single clip, saying why', () => {
+    const r = resolveSequence('punch,jump', classes, 60);
+    expect(r.value).toBe('');
+    expect(r.notice).toMatch(/Step 2 \(“jump”\): unknown action “jump”.*Showing a single clip instead/);
+    expect(resolveSequence('', classes, 60)).toEqual({ value: '' });
   });
   it('accepts an action index or label too', () => {
     expect(resolveAction('1', classes).value).toBe(1);

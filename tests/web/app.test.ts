@@ -5,6 +5,8 @@ import {
   type LoadedModel, type LoadRequest,
 } from '../../src/app';
 import type { BackendTrial, GenerateResult, ModelMeta } from '../../src/model';
+import { exportBaseName, motionToJson } from '../../src/exporters';
+import { jointOffset, NTU_SKELETON } from '../../src/skeleton';
 import { readParams } from '../../src/state';
 import { readMeta } from './helpers';
 
@@ -34,7 +36,7 @@ class FakeModel implements LoadedModel {
     this.backend = 'webgpu';
     return { adapter: 'test GPU', kind: 'hardware', batch: 1, wasmMs: 10, webgpuMs: 4, maxDiffM: 1e-6, chosen: 'webgpu', reason: 'WebGPU measured faster' };
   }
-  readonly skeleton = {} as LoadedModel['skeleton'];
+  readonly skeleton: LoadedModel['skeleton'] = {} as LoadedModel['skeleton'];
   readonly sizeBytes = 1000;
   readonly fp16 = false;
   backend: 'wasm' | 'webgpu' = 'wasm';
@@ -61,7 +63,7 @@ describe('initial state from the URL', () => {
 
   it('resolves every parameter, the action against the chosen model', () => {
     const { state, notices } = initialState(readParams('?model=cmu-2p&action=salsa&seed=9&n=3&backend=wasm&fp16=0'), cat, () => 1);
-    expect(state).toEqual({ model: 'cmu-2p', action: 0, seed: 9, variations: 3, backend: 'wasm', fp16: false });
+    expect(state).toEqual({ model: 'cmu-2p', action: 0, seed: 9, variations: 3, backend: 'wasm', fp16: false, sequence: '', seqLoop: false, seqInPlace: false, seqFeet: false });
     expect(notices).toEqual([]);
     expect(initialState(readParams('?model=bandai-1p&action=bow'), cat, () => 1).state.action).toBe(2);
   });
@@ -207,7 +209,7 @@ describe('generation requests', () => {
     const { app } = await ready();
     expect(app.staleReason()).toBeNull();                 // nothing shown yet
     await app.generate();
-    expect(app.shown).toEqual({ model: 'a', action: 0, seed: 0, variations: 1 });
+    expect(app.shown).toEqual({ model: 'a', action: 0, seed: 0, variations: 1, sequence: '' });
     expect(app.staleReason()).toBeNull();
     app.state.seed = 7;
     app.state.action = 2;
@@ -301,5 +303,82 @@ describe('words about a model', () => {
     const ctx = exportContext({ meta: m, skeleton: {} as LoadedModel['skeleton'] }, 1);
     expect(ctx).toMatchObject({ modelId: 'a', className: 'run', classLabel: 'Run' });
     expect(ctx.attribution).toContain(m.dataset!.name!);
+  });
+});
+
+describe('sequences in the controller', () => {
+  /** A model whose clips are a standing figure (every direction straight up) drifting with the seed. */
+  class FigureModel extends FakeModel {
+    override readonly skeleton = NTU_SKELETON;
+    override async generate(classId: number, seed: number, batch = 1): Promise<GenerateResult> {
+      const r = await super.generate(classId, seed, batch);
+      const P = this.meta.persons, T = this.meta.frames, J = 25;
+      const joints = new Float32Array(batch * P * T * J * 3);
+      for (let b = 0; b < batch; b++) {
+        for (let p = 0; p < P; p++) {
+          for (let t = 0; t < T; t++) {
+            const m = { persons: P, frames: T, numJoints: J };
+            for (const j of NTU_SKELETON.fkOrder) {
+              const o = jointOffset(m, b, p, t, j);
+              const par = NTU_SKELETON.parents[j];
+              if (par < 0) { joints[o] = (seed + b) % 3 + 0.01 * t; joints[o + 1] = 0.9; joints[o + 2] = p; continue; }
+              const q = jointOffset(m, b, p, t, par), L = this.meta.limb_lengths[j];
+              joints[o] = joints[q] + (j === 12 || j === 4 ? L : j === 16 || j === 8 ? -L : 0);
+              joints[o + 1] = joints[q + 1] + (j === 12 || j === 4 || j === 16 || j === 8 ? 0 : L);
+              joints[o + 2] = joints[q + 2];
+            }
+          }
+        }
+      }
+      return { ...r, motion: { ...r.motion, joints, numJoints: J, seeds: Array.from({ length: batch }, (_, b) => seed + b) } };
+    }
+  }
+
+  it('shows the first step at once, then the whole sequence; the view is stale when the sequence changes', async () => {
+    const m = meta('a');
+    const shown: { frames: number; complete?: boolean }[] = [];
+    const app = new AppController(catalogue(['a', m]), async () => new FigureModel(m), {
+      result: (r) => shown.push({ frames: r.motion.frames, complete: r.sequence?.complete }),
+    });
+    app.state.sequence = 'walk:1,run,bow:2:40';
+    await app.selectModel('a');
+    await app.generate();
+    expect(shown).toEqual([
+      { frames: 56, complete: false }, { frames: 56 + 56 - 8, complete: false }, { frames: 56 + 56 + 40 - 16, complete: true },
+    ]);
+    expect(app.last?.sequence?.steps.map((s) => s.seed)).toEqual([1, expect.any(Number), 2]);
+    expect(app.staleReason()).toBeNull();
+    app.state.seqLoop = true;
+    expect(app.staleReason()).toMatch(/^Showing the sequence walk:1,run,bow:2:40, seed 0 — not yet the sequence walk:1,run,bow:2:40 loop, seed 0\.$/);
+    // single-clip controls do not make a sequence stale
+    app.state.seqLoop = false;
+    app.state.action = 2;
+    expect(app.staleReason()).toBeNull();
+  });
+
+  it('a sequence that cannot be made leaves the motion on screen and says why', async () => {
+    const m = meta('a');
+    const notices: string[] = [];
+    const app = new AppController(catalogue(['a', m]), async () => new FigureModel(m), { notice: (t) => notices.push(t) });
+    await app.selectModel('a');
+    await app.generate();
+    const before = app.last;
+    app.state.sequence = 'walk,jump';
+    await app.generate();
+    expect(app.last).toBe(before);
+    expect(notices.at(-1)).toMatch(/The sequence could not be made: Step 2 \(“jump”\): unknown action “jump”/);
+  });
+
+  it('exports name the sequence and carry its steps', async () => {
+    const m = meta('a');
+    const app = new AppController(catalogue(['a', m]), async () => new FigureModel(m));
+    app.state.sequence = 'walk:1,bow:3';
+    await app.selectModel('a');
+    await app.generate();
+    const seq = app.last!.sequence!;
+    const ctx = exportContext(app.model!, 0, seq);
+    expect(ctx.sequence?.steps.map((s) => [s.class_name, s.seed, s.frames, s.start])).toEqual([['walk', 1, 56, 0], ['bow', 3, 56, 48]]);
+    expect(exportBaseName(ctx, app.last!.motion)).toBe('a_sequence_walk-bow_seed1');
+    expect(JSON.parse(motionToJson(app.last!.motion, ctx)).sequence.text).toBe('walk:1,bow:3');
   });
 });
