@@ -190,6 +190,8 @@ export interface SequenceInfo {
   steps: ChosenStep[];
   /** False while later steps are still being generated. */
   complete: boolean;
+  /** Model runs so far (one per step; an unpinned step's candidates share one batched run). */
+  runs?: number;
 }
 
 /** A motion on screen: a model run, or a composed sequence (then `sequence` is set). */
@@ -444,19 +446,18 @@ export class AppController {
     const t0 = performance.now();
     const text = state.sequence, options = sequenceOptions(state);
     const backend = model.backend;
-    let runMs = 0;
+    let runMs = 0, runs = 0;
     const seqModel = sequenceModel(model);
-    const run = seqModel.run;
     seqModel.run = async (c, s, b) => {
-      const t = performance.now();
-      const j = await run(c, s, b);
-      runMs += performance.now() - t;
-      return j;
+      const r = await model.generate(c, s, b);
+      runMs += r.runMs;  // the model's own time per run (runs queue behind each other)
+      runs++;
+      return r.motion.joints;
     };
     const deliver = (motion: Motion, steps: ChosenStep[], complete: boolean) => {
       if (my !== this.generation || this.model !== model) return;
       const previous = this.last;
-      this.last = { motion, ms: performance.now() - t0, runMs, backend, sequence: { text, options, steps, complete } };
+      this.last = { motion, ms: performance.now() - t0, runMs, backend, sequence: { text, options, steps, complete, runs } };
       this.shown = { ...shown, model: model.id };
       ev.result?.(this.last, previous);
     };

@@ -15,7 +15,11 @@ export interface ActformerHook {
   ready: Promise<void>;
   isReady: boolean;
   state: () => AppState & { backendInUse: Backend | null; loading: string | null; error: string | null };
-  last: () => null | { modelId: string; classId: number; seeds: number[]; dims: number[]; backend: Backend; runMs: number; joints: number[] };
+  last: () => null | {
+    modelId: string; classId: number; seeds: number[]; dims: number[]; backend: Backend; runMs: number; joints: number[];
+    /** Set for a composed sequence: its text, whether all steps are in, and the steps as chosen. */
+    sequence?: { text: string; complete: boolean; steps: { action: number; seed: number; frames: number; start: number; pinned: boolean }[] };
+  };
   generate: (opts?: Partial<Pick<AppState, 'action' | 'seed' | 'variations'>>) => Promise<void>;
   setBackend: (b: BackendChoice) => Promise<Backend | null>;
   /** Time a number of runs at a batch size on the current backend (for `npm run bench`). */

@@ -482,7 +482,7 @@ export async function composeSequence(model: SequenceModel, steps: SequenceStep[
     return { seed, batch: pinned || i === 0 ? 1 : opts.candidates, pinned };
   });
   const runs = plan.map((p, i) => model.run(steps[i].action, p.seed, p.batch));
-  runs.forEach((r) => r.catch(() => {}));  // failures surface when awaited, in order
+  for (const r of runs) r.catch(() => {});  // failures surface when awaited, in order
   const out: Frame[] = [];
   const chosen: ChosenStep[] = [];
   let first: Frame[] = [];

@@ -4,18 +4,22 @@
  */
 import {
   AppController, Catalogue, describeModel, exportContext, initialState, layoutChanged, storageMemory, type CatalogueEntry,
+  type ShownResult,
 } from '../src/app';
 import {
   exportBaseName, downloadBlob, motionToBvh, motionToGlb, motionToJson, motionToNpy, type ExportContext,
 } from '../src/exporters';
 import {
   ActFormerModel, errorText, formatBytes, loadManifest, loadMeta,
-  type BackendChoice, type GenerateResult, type ModelMeta, type Progress,
+  type BackendChoice, type ModelMeta, type Progress,
 } from '../src/model';
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
 import { CanvasRecorder, webmType } from '../src/recorder';
 import { MotionRenderer, webglAvailable, WebGLUnavailableError } from '../src/renderer';
+import {
+  DEFAULT_SEQUENCE_OPTIONS, formatSequence, parseSequence, SequenceError, sequenceLength, type SequenceStep,
+} from '../src/sequence';
 import { PERSON_COLOURS } from '../src/skeleton';
 import type { ActformerHook } from '../src/hook';
 import { readParams, resolveBackend, writeParams } from '../src/state';
@@ -74,6 +78,15 @@ const ui = {
   statusTime: $('status-time'),
   statusSize: $('status-size'),
   credit: $('credit'),
+  seqSteps: $('seq-steps'),
+  seqLength: $('seq-length'),
+  seqAdd: $<HTMLButtonElement>('seq-add'),
+  seqClear: $<HTMLButtonElement>('seq-clear'),
+  seqText: $<HTMLInputElement>('seq-text'),
+  seqMsg: $('seq-msg'),
+  seqLoop: $<HTMLInputElement>('seq-loop'),
+  seqInPlace: $<HTMLInputElement>('seq-inplace'),
+  seqFeet: $<HTMLInputElement>('seq-feet'),
 };
 
 // ---- State ---------------------------------------------------------------------------------
@@ -166,7 +179,11 @@ function updateStatus() {
   const auto = [...ui.backend.options].find((o) => o.value === 'auto');
   if (auto) auto.text = t ? `Auto (${t.chosen === 'webgpu' ? 'WebGPU' : 'WASM'}, measured)` : 'Auto (the faster, measured)';
   if (auto) auto.title = t ? `${t.reason}.${timings}` : 'WASM first; WebGPU is timed in the background and used only when faster';
-  if (last) {
+  if (last?.sequence) {
+    const q = last.sequence;
+    ui.statusTime.textContent = `${last.ms.toFixed(0)} ms for ${q.steps.length} step${q.steps.length > 1 ? 's' : ''}${q.complete ? '' : '…'}`;
+    ui.statusTime.title = `Sequence: ${q.runs ?? 0} model runs took ${last.runMs.toFixed(0)} ms; composing included, ${last.ms.toFixed(0)} ms from the request`;
+  } else if (last) {
     const n = last.motion.batch;
     ui.statusTime.textContent = `${last.runMs.toFixed(1)} ms${n > 1 ? ` for ${n} (${(last.runMs / n).toFixed(1)} ms each)` : ''}`;
     ui.statusTime.title = `Inference time of the last run (noise + run: ${last.ms.toFixed(1)} ms)`;
@@ -286,6 +303,15 @@ async function selectModel(id: string): Promise<boolean> {
     if (state.action >= meta.classes.length) state.action = 0;
     fillActions(meta);
     showModelInfo(meta);
+    if (state.sequence) {
+      try {
+        parseSequence(state.sequence, meta.classes, meta.frames);
+      } catch (e) {
+        notify(`The sequence does not fit ${meta.title}: ${errorText(e)} Back to single clips.`, 'warn');
+        state.sequence = '';
+      }
+    }
+    renderSequence();
   }
   const ok = await app.selectModel(id);
   if (!meta) ui.retry.onclick = () => void retryCatalogueEntry(id);
@@ -322,14 +348,20 @@ function generate(): Promise<void> {
 }
 
 /** A new motion: keep the playback position when the clip length allows, redraw, update URL and downloads. */
-function showResult(r: GenerateResult, previous: GenerateResult | null) {
+function showResult(r: ShownResult, previous: ShownResult | null) {
   const model = app.model!;
-  const relaid = layoutChanged(previous, r);
-  const keep = !!previous && player.frames === r.motion.frames;
+  // a sequence grows step by step: keep playing from where it is, frame the camera once it is whole
+  const growing = !!r.sequence && previous?.sequence?.text === r.sequence.text && previous.sequence.complete === false;
+  const frameWhole = !!r.sequence?.complete && framedSequence !== r.sequence.text;
+  if (r.sequence?.complete) framedSequence = r.sequence.text;
+  if (!r.sequence) framedSequence = null;
+  const relaid = layoutChanged(previous, r) || frameWhole;
+  const keep = growing || (!!previous && player.frames === r.motion.frames);
   const batch = r.motion.batch;
   selectedSample = relaid ? 0 : Math.min(selectedSample, batch - 1);
   player.setClip(r.motion.frames, r.motion.fps, keep);
   ui.scrub.max = String(r.motion.frames - 1);
+  showChosenSeeds(r);
   renderer?.setMotion(r.motion, model.skeleton, {
     labels: batch > 1 ? r.motion.seeds.map((s) => `seed ${s}`) : [],
     frame: relaid,
@@ -343,10 +375,192 @@ function showResult(r: GenerateResult, previous: GenerateResult | null) {
   updateStale();
 }
 
+let framedSequence: string | null = null;
+
 function onStateChange() {
   writeUrl();
-  if (ui.auto.checked) void generate();
+  // in a sequence the action and variations controls only prepare the next step
+  const unchanged = state.sequence !== '' && app.last?.sequence && app.staleReason() === null;
+  if (ui.auto.checked && !unchanged) void generate();
   updateStale();
+}
+
+// ---- Sequence editor ------------------------------------------------------------------------------
+function currentSteps(): SequenceStep[] {
+  const meta = catalogue.meta(state.model);
+  if (!meta || !state.sequence) return [];
+  try {
+    return parseSequence(state.sequence, meta.classes, meta.frames);
+  } catch {
+    return [];
+  }
+}
+
+/** Make `steps` the sequence (none: back to single clips), redraw the editor and regenerate. */
+function commitSteps(steps: SequenceStep[]) {
+  const meta = catalogue.meta(state.model);
+  if (!meta) return;
+  state.sequence = formatSequence(steps, meta.classes);
+  if (state.sequence) { state.variations = 1; ui.variations.value = '1'; }
+  ui.seqMsg.hidden = true;
+  ui.seqText.removeAttribute('aria-invalid');
+  renderSequence();
+  onStateChange();
+}
+
+/** The editor's rows, length and options from the state. */
+function renderSequence() {
+  const meta = catalogue.meta(state.model);
+  const steps = currentSteps();
+  ui.seqSteps.replaceChildren(...steps.map((step, i) => {
+    const li = document.createElement('li');
+    li.dataset.index = String(i);
+    const action = document.createElement('select');
+    action.className = 'seq-action';
+    action.setAttribute('aria-label', `Step ${i + 1} action`);
+    action.append(...(meta?.classes ?? []).map((c) => new Option(c.label || c.name, String(c.index))));
+    action.value = String(step.action);
+    const seed = document.createElement('input');
+    seed.type = 'text';
+    seed.className = 'seq-seed';
+    seed.inputMode = 'numeric';
+    seed.value = step.seed === null ? '' : String(step.seed);
+    seed.placeholder = 'auto';
+    seed.title = 'Seed of this step; empty = the candidate that fits the step before best';
+    seed.setAttribute('aria-label', `Step ${i + 1} seed`);
+    const frames = document.createElement('input');
+    frames.type = 'number';
+    frames.className = 'seq-frames';
+    frames.min = String(2 * DEFAULT_SEQUENCE_OPTIONS.blend);
+    frames.max = String(meta?.frames ?? 60);
+    frames.value = step.frames === null ? '' : String(step.frames);
+    frames.placeholder = String((meta?.frames ?? 60) - DEFAULT_SEQUENCE_OPTIONS.tail);
+    frames.title = 'Frames of this step\'s clip';
+    frames.setAttribute('aria-label', `Step ${i + 1} frames`);
+    const button = (label: string, title: string, act: string, disabled = false) => {
+      const b = document.createElement('button');
+      b.type = 'button';
+      b.textContent = label;
+      b.title = title;
+      b.dataset.act = act;
+      b.disabled = disabled;
+      b.setAttribute('aria-label', `${title} (step ${i + 1})`);
+      return b;
+    };
+    li.append(action, seed, frames, button('↑', 'Move up', 'up', i === 0), button('↓', 'Move down', 'down', i === steps.length - 1), button('×', 'Remove', 'remove'));
+    return li;
+  }));
+  ui.seqClear.disabled = steps.length === 0;
+  ui.variations.disabled = steps.length > 0;
+  ui.seqAdd.textContent = steps.length ? '+ Add step' : '+ Start a sequence';
+  ui.seqAdd.title = steps.length
+    ? 'Add the action above as the next step (its seed is chosen to fit the step before)'
+    : 'Start a sequence with the clip on screen as its first step';
+  if (document.activeElement !== ui.seqText) ui.seqText.value = state.sequence;
+  ui.seqLoop.checked = state.seqLoop;
+  ui.seqInPlace.checked = state.seqInPlace;
+  ui.seqFeet.checked = state.seqFeet;
+  if (meta && steps.length) {
+    const n = sequenceLength(steps, meta.frames, { ...DEFAULT_SEQUENCE_OPTIONS, loop: state.seqLoop });
+    ui.seqLength.textContent = `${steps.length} step${steps.length > 1 ? 's' : ''} · ${(n / meta.fps).toFixed(1)} s`;
+  } else ui.seqLength.textContent = '— actions one after another, as one motion';
+  if (app.last) showChosenSeeds(app.last);
+}
+
+/** Unpinned steps show the seed the candidate search chose. */
+function showChosenSeeds(r: ShownResult) {
+  const chosen = r.sequence?.text === state.sequence ? r.sequence.steps : [];
+  ui.seqSteps.querySelectorAll<HTMLInputElement>('.seq-seed').forEach((el, i) => {
+    const c = chosen[i];
+    // an unpinned step shows the seed the seam search chose, greyed (type one to pin it)
+    el.placeholder = c && !c.pinned ? String(c.seed) : 'auto';
+    el.title = c && !c.pinned
+      ? `Seed ${c.seed}, chosen among the candidates as the best fit after the step before; type a seed to pin one`
+      : 'Seed of this step; empty = the candidate that fits the step before best';
+  });
+}
+
+function editStep(li: HTMLElement, target: HTMLElement) {
+  const steps = currentSteps();
+  const i = Number(li.dataset.index);
+  const step = steps[i];
+  if (!step) return;
+  const meta = catalogue.meta(state.model)!;
+  if (target.classList.contains('seq-action')) step.action = Number((target as HTMLSelectElement).value);
+  else if (target.classList.contains('seq-seed')) {
+    const v = (target as HTMLInputElement).value.trim();
+    const r = v === '' || v === '*' ? null : parseSeed(v);
+    if (r && !r.ok) { seqError(`Step ${i + 1}: ${r.message}`); return; }
+    step.seed = r ? r.seed : null;
+  } else if (target.classList.contains('seq-frames')) {
+    const v = (target as HTMLInputElement).value.trim();
+    const n = Number(v);
+    const lo = 2 * DEFAULT_SEQUENCE_OPTIONS.blend;
+    if (v !== '' && !(Number.isInteger(n) && n >= lo && n <= meta.frames)) { seqError(`Step ${i + 1}: frames must be ${lo} to ${meta.frames}.`); return; }
+    step.frames = v === '' ? null : n;
+  }
+  commitSteps(steps);
+}
+
+function seqError(text: string) {
+  ui.seqMsg.textContent = text;
+  ui.seqMsg.hidden = false;
+  log('sequence-input', text);
+}
+
+/** Typed sequence text: applied when it reads; otherwise say why and keep what plays. */
+function commitSequenceText() {
+  const meta = catalogue.meta(state.model);
+  if (!meta) return;
+  const text = ui.seqText.value.trim();
+  if (text === '') { commitSteps([]); return; }
+  try {
+    const steps = parseSequence(text, meta.classes, meta.frames);
+    commitSteps(steps);
+  } catch (e) {
+    ui.seqText.setAttribute('aria-invalid', 'true');
+    seqError(e instanceof SequenceError ? e.message : errorText(e));
+  }
+}
+
+function bindSequence() {
+  ui.seqAdd.addEventListener('click', () => {
+    const steps = currentSteps();
+    // the first step is the clip on screen; later ones choose the seed that fits best
+    steps.push({ action: state.action, seed: steps.length ? null : state.seed, frames: null });
+    commitSteps(steps);
+  });
+  ui.seqClear.addEventListener('click', () => commitSteps([]));
+  ui.seqSteps.addEventListener('change', (e) => {
+    const t = e.target as HTMLElement;
+    const li = t.closest<HTMLElement>('li');
+    if (li) editStep(li, t);
+  });
+  ui.seqSteps.addEventListener('click', (e) => {
+    const b = (e.target as HTMLElement).closest<HTMLButtonElement>('button[data-act]');
+    const li = b?.closest<HTMLElement>('li');
+    if (!b || !li) return;
+    const steps = currentSteps();
+    const i = Number(li.dataset.index);
+    if (b.dataset.act === 'remove') steps.splice(i, 1);
+    else {
+      const j = b.dataset.act === 'up' ? i - 1 : i + 1;
+      if (j < 0 || j >= steps.length) return;
+      [steps[i], steps[j]] = [steps[j], steps[i]];
+    }
+    commitSteps(steps);
+  });
+  ui.seqText.addEventListener('change', commitSequenceText);
+  ui.seqText.addEventListener('keydown', (e) => { if (e.key === 'Enter') { e.preventDefault(); commitSequenceText(); } });
+  const option = (el: HTMLInputElement, key: 'seqLoop' | 'seqInPlace' | 'seqFeet') => el.addEventListener('change', () => {
+    state[key] = el.checked;
+    renderSequence();
+    if (state.sequence) onStateChange();
+    else writeUrl();
+  });
+  option(ui.seqLoop, 'seqLoop');
+  option(ui.seqInPlace, 'seqInPlace');
+  option(ui.seqFeet, 'seqFeet');
 }
 
 /** Mark the view when it shows other motion than the controls and the URL say (and why). */
@@ -374,12 +588,13 @@ function writeUrl() {
 // ---- Downloads ------------------------------------------------------------------------------
 function currentExportContext(): ExportContext | null {
   const { model, last } = app;
-  return model ? exportContext(model, last?.motion.classId ?? state.action) : null;
+  return model ? exportContext(model, last?.motion.classId ?? state.action, last?.sequence) : null;
 }
 
 function updateDownloads() {
   const m = app.last?.motion;
-  const enabled = !!m && !!app.model;
+  // a sequence is exported whole: wait for its last step
+  const enabled = !!m && !!app.model && app.last?.sequence?.complete !== false;
   ui.downloads.querySelectorAll('button').forEach((b) => { b.disabled = !enabled || (b.dataset.download === 'webm' && (!renderer || !webmType())); });
   ui.downloadSample.textContent = m && m.batch > 1 ? `(seed ${m.seeds[selectedSample]})` : '';
   const persons = m?.persons ?? 0;
@@ -455,6 +670,12 @@ let recording: CanvasRecorder | null = null;
 // ---- Playback UI -----------------------------------------------------------------------------
 function syncPlaybar() {
   const f = player.frame;
+  const steps = app.last?.sequence?.steps;
+  if (steps) {
+    let playing = 0;
+    steps.forEach((s, i) => { if (s.start <= f) playing = i; });
+    ui.seqSteps.querySelectorAll('li').forEach((li, i) => { li.classList.toggle('playing', i === playing); });
+  }
   ui.scrub.value = String(f);
   ui.frameLabel.textContent = `${f + 1} / ${player.frames}`;
   ui.frameLabel.title = `${(f / player.fps).toFixed(2)} s`;
@@ -491,6 +712,7 @@ function commitSeedInput() {
 }
 
 function bindUi() {
+  bindSequence();
   ui.model.addEventListener('change', async () => {
     if (await selectModel(ui.model.value)) onStateChange();
   });
@@ -570,7 +792,7 @@ function bindUi() {
   window.addEventListener('keydown', (e) => {
     if (e.ctrlKey || e.metaKey || e.altKey) return;
     const t = e.target as HTMLElement;
-    const typing = t instanceof HTMLInputElement && t.type === 'text' || t instanceof HTMLSelectElement || t instanceof HTMLTextAreaElement;
+    const typing = t instanceof HTMLInputElement && !['range', 'checkbox'].includes(t.type) || t instanceof HTMLSelectElement || t instanceof HTMLTextAreaElement;
     if (typing) return;
     switch (e.key) {
       case ' ':
@@ -625,6 +847,10 @@ const hook: ActformerHook = {
       modelId: model.id, classId: last.motion.classId, seeds: last.motion.seeds, backend: last.backend, runMs: last.runMs,
       dims: [last.motion.batch, last.motion.persons, last.motion.frames, last.motion.numJoints, 3],
       joints: Array.from(last.motion.joints),
+      sequence: last.sequence && {
+        text: last.sequence.text, complete: last.sequence.complete,
+        steps: last.sequence.steps.map((s) => ({ action: s.action, seed: s.seed, frames: s.frames, start: s.start, pinned: s.pinned })),
+      },
     } : null;
   },
   generate: async (opts = {}) => {
