@@ -398,6 +398,116 @@ describe(`app on WASM (model ${MODEL})`, () => {
   });
 });
 
+// Sequences run on a model with several actions (the editor's reordering needs two kinds of step).
+const SEQ_MODEL = manifest.models.find((id) => readMeta(id).classes.length > 2) ?? MODEL;
+const SEQ_META = readMeta(SEQ_MODEL);
+const [A0, A1, A2] = [0, 1, 2].map((i) => SEQ_META.classes[i % SEQ_META.classes.length].name);
+
+describe(`sequences (model ${SEQ_MODEL})`, () => {
+  /** Wait until the page's sequence has all its steps, and return the last motion. */
+  async function wholeSequence(page: Page, text: string) {
+    await page.waitForFunction((t) => {
+      const l = window.__actformer?.last();
+      return l?.sequence?.text === t && l.sequence.complete;
+    }, text, { timeout: 60_000 });
+    return last(page);
+  }
+
+  it('a sequence in the link plays whole: editor rows, its length, downloads of the whole motion, same motion on reload', async () => {
+    const seq = `${A0}:3,${A1},${A2}:5:40`;
+    const query = `?model=${SEQ_MODEL}&seed=5&seq=${seq}&backend=wasm`;
+    const { page, context, logs } = await openApp(browser, server.url, { query });
+    try {
+      const r = await wholeSequence(page, seq);
+      const frames = 56 + 56 + 40 - 2 * 8;
+      assert.deepEqual(r.dims, [1, SEQ_META.persons, frames, 25, 3]);
+      assert.deepEqual(r.sequence!.steps.map((s) => [s.seed, s.frames, s.pinned]).filter((_, i) => i !== 1), [[3, 56, true], [5, 40, true]]);
+      assert.equal(await page.locator('#seq-steps li').count(), 3);
+      assert.match(await text(page, '#seq-length'), new RegExp(`3 steps · ${(frames / SEQ_META.fps).toFixed(1)} s`));
+      assert.equal(await page.inputValue('#seq-text'), seq);
+      // the unpinned step shows the seed the search chose
+      assert.equal(await attribute(page, '#seq-steps li:nth-child(2) .seq-seed', 'placeholder'), String(r.sequence!.steps[1].seed));
+      assert.equal(await page.isDisabled('#variations'), true);
+      const grab = async (selector: string) => {
+        const [dl] = await Promise.all([page.waitForEvent('download'), page.click(selector)]);
+        const path = resolve(OUT, `download-${dl.suggestedFilename()}`);
+        await dl.saveAs(path);
+        return { name: dl.suggestedFilename(), bytes: readFileSync(path) };
+      };
+      const json = await grab('[data-download="json"]');
+      assert.match(json.name, new RegExp(`^${SEQ_MODEL}_sequence_.*_seed3\\.json$`));
+      const doc = JSON.parse(json.bytes.toString('utf8'));
+      assert.equal(doc.frames, frames);
+      assert.equal(doc.sequence.text, seq);
+      assert.deepEqual(doc.sequence.steps.map((s: { start: number }) => s.start), [0, 48, 96]);
+      assert.ok(maxAbsDiff(doc.joints.flat(3), r.joints) <= 1e-6);
+      const bvh = (await grab('[data-download="bvh"][data-person="0"]')).bytes.toString('utf8');
+      assert.match(bvh, new RegExp(`\\nFrames: ${frames}\\n`));
+      const npy = await grab('[data-download="npy"]');
+      assert.match(npy.bytes.subarray(10, 90).toString('latin1'), new RegExp(`'shape': \\(${SEQ_META.persons}, ${frames}, 25, 3\\)`));
+      await page.screenshot({ path: resolve(OUT, 'e2e-sequence.png') });
+      assert.deepEqual(consoleErrors(logs), []);
+      // the same link gives the same motion
+      await page.reload();
+      await page.waitForFunction(() => window.__actformer?.isReady);
+      const again = await wholeSequence(page, seq);
+      assert.equal(maxAbsDiff(again.joints, r.joints), 0);
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('the editor adds, reorders and removes steps, the URL follows; bad text says why and the motion keeps playing', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${SEQ_MODEL}&action=${A0}&seed=9&backend=wasm` });
+    try {
+      await page.click('#seq-add');  // the clip on screen becomes step 1
+      await wholeSequence(page, `${A0}:9`);
+      await page.selectOption('#action', String(1));
+      await page.click('#seq-add');
+      const two = await wholeSequence(page, `${A0}:9,${A1}`);
+      assert.equal(two.dims[2], 56 + 56 - 8);
+      assert.match(page.url(), new RegExp(`[?&]seq=${A0}:9,${A1}(&|$)`));
+      await page.click('#seq-steps li:nth-child(1) [data-act="down"]');
+      await wholeSequence(page, `${A1},${A0}:9`);
+      await page.fill('#seq-steps li:nth-child(2) .seq-frames', '30');
+      await page.press('#seq-steps li:nth-child(2) .seq-frames', 'Tab');
+      const edited = await wholeSequence(page, `${A1},${A0}:9:30`);
+      assert.equal(edited.dims[2], 56 + 30 - 8);
+      await page.click('#seq-steps li:nth-child(1) [data-act="remove"]');
+      const one = await wholeSequence(page, `${A0}:9:30`);
+      // bad text: a message naming the step, nothing else changes
+      await page.fill('#seq-text', `${A0},no-such-action`);
+      await page.press('#seq-text', 'Enter');
+      assert.equal(await page.isVisible('#seq-msg'), true);
+      assert.match(await text(page, '#seq-msg'), /Step 2 \(“no-such-action”\): unknown action/);
+      assert.equal(await page.getAttribute('#seq-text', 'aria-invalid'), 'true');
+      assert.equal(maxAbsDiff((await last(page)).joints, one.joints), 0);
+      assert.equal((await appState(page)).sequence, `${A0}:9:30`);
+      // options: in place keeps the figures' mean root still
+      await page.check('#seq-inplace');
+      await page.waitForFunction(() => new URL(location.href).searchParams.get('inplace') === '1');
+      await page.click('#seq-clear');
+      await page.waitForFunction(() => !window.__actformer?.last()?.sequence && !new URL(location.href).searchParams.has('seq'));
+      assert.equal((await last(page)).dims[2], SEQ_META.frames);
+      assert.equal(await page.locator('#seq-steps li').count(), 0);
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('a sequence in the link that cannot be read gives a notice and a single clip', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${SEQ_MODEL}&seed=2&seq=${A0}:1,,${A1}&backend=wasm` });
+    try {
+      assert.match(await text(page, '#notices'), /The sequence in the link could not be read — Step 2 .*action is missing.*single clip/);
+      const r = await last(page);
+      assert.equal(r.sequence, undefined);
+      assert.equal(r.dims[2], SEQ_META.frames);
+    } finally {
+      await context.close();
+    }
+  });
+});
+
 describe('without WebGL', () => {
   it('says so in the page, and still generates and offers downloads', async () => {
     const noGl = await launchBrowser({ extraArgs: ['--disable-webgl', '--disable-3d-apis'] });
