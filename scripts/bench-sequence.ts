@@ -4,14 +4,20 @@
  * onnxruntime-web WASM in Node, one thread: a 15-step sequence (the shipped model's actions in
  * turn, unpinned seeds, K candidates each) — time from the request to the first playable part
  * (the first step) and to the whole sequence, and the blending and cleanup alone (the same
- * clips served from memory, so no model runs). Options: --model ID, --candidates K, --steps N,
- * --repeats R (median over R, default 3).
+ * clips served from memory, so no model runs); then the same in the built page in headless
+ * Chromium (WASM), from the request to the first step and to the whole sequence on screen.
+ * Options: --model ID, --candidates K, --steps N, --repeats R (median over R, default 3),
+ * --no-browser.
  */
 import { readFileSync } from 'node:fs';
 import { resolve, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { ActFormerModel } from '../src/model';
-import { composeSequence, DEFAULT_SEQUENCE_OPTIONS, sequenceLength, sequenceModel, type SequenceModel, type SequenceStep } from '../src/sequence';
+import { execFileSync } from 'node:child_process';
+import {
+  composeSequence, DEFAULT_SEQUENCE_OPTIONS, formatSequence, sequenceLength, sequenceModel, type SequenceModel, type SequenceStep,
+} from '../src/sequence';
+import { launchBrowser, newAppContext, startPreview } from '../tests/e2e/lib';
 import { diskFetch, loadOrtWeb } from '../tests/web/helpers';
 
 const ROOT = resolve(dirname(fileURLToPath(import.meta.url)), '..');
@@ -77,3 +83,29 @@ row('request → first step playable', median(first), 'target ≤ 500 ms');
 row(`request → whole sequence (${nSteps} steps, ${K} candidates each)`, median(whole), 'target ≤ 2000 ms');
 row('joins + candidate scoring alone (no model runs)', median(mathsPlain), '');
 row('joins + loop + in place + foot cleanup alone', median(maths), 'target ≤ 50 ms');
+
+if (!args.includes('--no-browser') && K === DEFAULT_SEQUENCE_OPTIONS.candidates) {
+  execFileSync('npx', ['vite', 'build', '--logLevel', 'warn'], { cwd: ROOT, stdio: 'inherit' });
+  const server = await startPreview();
+  const browser = await launchBrowser();
+  try {
+    const ctx = await newAppContext(browser, { viewport: { width: 1280, height: 800 } });
+    const page = await ctx.newPage();
+    await page.goto(`${server.url}?model=${id}&seed=1&backend=wasm`);
+    await page.waitForFunction(() => window.__actformer?.isReady, null, { timeout: 120_000 });
+    const times: { firstMs: number; wholeMs: number; frames: number; parts: number }[] = [];
+    for (let r = 0; r <= repeats; r++) {
+      // a fresh sequence each time (another seed for step 0), the first one warms the page up
+      const text = formatSequence(steps.map((s, i) => (i === 0 ? { ...s, seed: 1000 + r } : s)), classes);
+      times.push(await page.evaluate((t) => window.__actformer!.timeSequence(t), text));
+    }
+    const timed = times.slice(1);
+    console.log(`\nin the page (headless Chromium, WASM), median of ${timed.length} after one warm-up; ${timed[0].frames} frames in ${timed[0].parts} parts:`);
+    row('request → first step on screen', median(timed.map((t) => t.firstMs)), 'target ≤ 500 ms');
+    row('request → whole sequence on screen', median(timed.map((t) => t.wholeMs)), 'target ≤ 2000 ms');
+    await ctx.close();
+  } finally {
+    await browser.close();
+    await server.close();
+  }
+}

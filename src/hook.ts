@@ -24,6 +24,8 @@ export interface ActformerHook {
   setBackend: (b: BackendChoice) => Promise<Backend | null>;
   /** Time a number of runs at a batch size on the current backend (for `npm run bench`). */
   bench: (batch: number, runs: number) => Promise<{ backend: Backend; msPerRun: number[] }>;
+  /** Compose a sequence in the page: ms from the request to its first part and to the whole on screen. */
+  timeSequence: (text: string) => Promise<{ firstMs: number; wholeMs: number; frames: number; parts: number }>;
   firstMotionMs: () => number | null;
   /** Destroy the WebGPU device (tests the fall-back to WASM). */
   loseWebGpuDevice: () => Promise<boolean>;

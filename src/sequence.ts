@@ -82,6 +82,9 @@ const HIP_LEFT = 12, HIP_RIGHT = 16, SHOULDER_LEFT = 4, SHOULDER_RIGHT = 8;
 const LEGS: ReadonlyArray<readonly [number, number, number]> = [[12, 13, 14], [16, 17, 18]];
 const CONTACT_HEIGHT_M = 0.06, CONTACT_STEP_M = 0.02, MIN_CONTACT_RUN = 4, CONTACT_RAMP = 3;
 const VELOCITY_WEIGHT = 10;
+// Math.hypot is slow in V8; these are the same within an ulp or two
+const norm3 = (x: number, y: number, z: number) => Math.sqrt(x * x + y * y + z * z);
+const norm2 = (x: number, z: number) => Math.sqrt(x * x + z * z);
 
 // ---------------------------------------------------------------------------------------------
 // Text form: "walk:7,bye,bow:*:40"
@@ -193,7 +196,7 @@ function decompose(joints: Float32Array, b: number, frames: number, sh: Shape, u
         if (parents[j] < 0) { f[o] = joints[q]; f[o + 1] = joints[q + 1]; f[o + 2] = joints[q + 2]; continue; }
         const r = base + parents[j] * 3;
         const dx = joints[q] - joints[r], dy = joints[q + 1] - joints[r + 1], dz = joints[q + 2] - joints[r + 2];
-        const n = Math.hypot(dx, dy, dz) || 1;
+        const n = norm3(dx, dy, dz) || 1;
         f[o] = dx / n; f[o + 1] = dy / n; f[o + 2] = dz / n;
       }
     }
@@ -273,10 +276,10 @@ function seamCost(outPos: Float64Array[], candPos: Float64Array[], sh: Shape): n
       const r = p * J * 3;
       for (let j = 0; j < J; j++) {
         const o = r + j * 3;
-        pose += Math.hypot(a[o] - a[r] - (c[o] - c[r]), a[o + 1] - a[r + 1] - (c[o + 1] - c[r + 1]), a[o + 2] - a[r + 2] - (c[o + 2] - c[r + 2]));
+        pose += norm3(a[o] - a[r] - (c[o] - c[r]), a[o + 1] - a[r + 1] - (c[o + 1] - c[r + 1]), a[o + 2] - a[r + 2] - (c[o + 2] - c[r + 2]));
         if (s > 0) {
           const ap = outPos[s - 1], cp = candPos[s - 1];
-          vel += Math.hypot(a[o] - ap[o] - (c[o] - cp[o]), a[o + 1] - ap[o + 1] - (c[o + 1] - cp[o + 1]), a[o + 2] - ap[o + 2] - (c[o + 2] - cp[o + 2]));
+          vel += norm3(a[o] - ap[o] - (c[o] - cp[o]), a[o + 1] - ap[o + 1] - (c[o + 1] - cp[o + 1]), a[o + 2] - ap[o + 2] - (c[o + 2] - cp[o + 2]));
         }
       }
     }
@@ -292,7 +295,7 @@ function slerpInto(out: Frame, o: number, a: Frame, c: Frame, w: number) {
   let x: number, y: number, z: number;
   if (s < 1e-6) {
     x = (1 - w) * a[o] + w * c[o]; y = (1 - w) * a[o + 1] + w * c[o + 1]; z = (1 - w) * a[o + 2] + w * c[o + 2];
-    const n = Math.hypot(x, y, z) || 1;
+    const n = norm3(x, y, z) || 1;
     x /= n; y /= n; z /= n;
   } else {
     const ka = Math.sin((1 - w) * th) / s, kc = Math.sin(w * th) / s;
@@ -373,7 +376,7 @@ function footCleanup(frames: Frame[], sh: Shape): void {
       for (let t = 0; t < N; t++) {
         const a = pos[Math.max(0, t - 1)], c = pos[Math.min(N - 1, t + 1)];
         const span = Math.min(N - 1, t + 1) - Math.max(0, t - 1);
-        const step = span > 0 ? Math.hypot(c[o] - a[o], c[o + 2] - a[o + 2]) / span : 0;
+        const step = span > 0 ? norm2(c[o] - a[o], c[o + 2] - a[o + 2]) / span : 0;
         contact[t] = pos[t][o + 1] < low + CONTACT_HEIGHT_M && step < CONTACT_STEP_M;
       }
       // runs of contact, their hold positions, and per frame the winning weight
@@ -403,7 +406,7 @@ function footCleanup(frames: Frame[], sh: Shape): void {
         const h = (p * J + hip) * 3, kn = (p * J + knee) * 3;
         const tx = (1 - w) * x[o] + w * holdX[t], ty = x[o + 1], tz = (1 - w) * x[o + 2] + w * holdZ[t];
         let ex = tx - x[h], ey = ty - x[h + 1], ez = tz - x[h + 2];
-        const dist = Math.hypot(ex, ey, ez);
+        const dist = norm3(ex, ey, ez);
         if (dist < 1e-12) continue;
         ex /= dist; ey /= dist; ez /= dist;
         const d = Math.max(Math.abs(l1 - l2) + 1e-6, Math.min(l1 + l2 - 1e-6, dist));
@@ -412,7 +415,7 @@ function footCleanup(frames: Frame[], sh: Shape): void {
         let px = x[kn] - x[h], py = x[kn + 1] - x[h + 1], pz = x[kn + 2] - x[h + 2];
         const along = px * ex + py * ey + pz * ez;
         px -= along * ex; py -= along * ey; pz -= along * ez;
-        const pn = Math.hypot(px, py, pz);
+        const pn = norm3(px, py, pz);
         if (pn < 1e-9) continue;
         px /= pn; py /= pn; pz /= pn;
         const kx = x[h] + l1 * (cosA * ex + sinA * px), ky = x[h + 1] + l1 * (cosA * ey + sinA * py), kz = x[h + 2] + l1 * (cosA * ez + sinA * pz);
@@ -420,7 +423,7 @@ function footCleanup(frames: Frame[], sh: Shape): void {
         const f = frames[t];
         const ku = (p * J + knee) * 3, au = (p * J + ankle) * 3;
         f[ku] = (kx - x[h]) / l1; f[ku + 1] = (ky - x[h + 1]) / l1; f[ku + 2] = (kz - x[h + 2]) / l1;
-        const an = Math.hypot(axp - kx, ayp - ky, azp - kz) || 1;
+        const an = norm3(axp - kx, ayp - ky, azp - kz) || 1;
         f[au] = (axp - kx) / an; f[au + 1] = (ayp - ky) / an; f[au + 2] = (azp - kz) / an;
       }
       // later legs and persons see the updated frames
@@ -500,20 +503,18 @@ export async function composeSequence(model: SequenceModel, steps: SequenceStep[
       const start = out.length - B;
       const winA = windowOf(out, B, sh);
       const a = anchorAndFacing(winA, sh);
-      let best: Frame[] = [], bestCost = Infinity, bestK = 0, cost0 = NaN;
-      for (let k = 0; k < batch; k++) {
-        const clip = decompose(joints, k, T, sh, F);
-        const b = anchorAndFacing(clip.slice(0, B).map((f) => positions(f, sh)), sh);
-        const mapped = mapClip(clip, sh, a, b);
-        if (batch === 1) { best = mapped; bestK = 0; break; }
-        const cost = seamCost(winA, mapped.slice(0, B).map((f) => positions(f, sh)), sh);
+      // score each candidate on its first B frames only; map the whole clip of the winner
+      let bestCost = Infinity, bestK = 0, cost0 = NaN;
+      for (let k = 0; k < batch && !pinned; k++) {
+        const head = decompose(joints, k, T, sh, B);
+        const mapped = mapClip(head, sh, a, anchorAndFacing(head.map((f) => positions(f, sh)), sh));
+        const cost = seamCost(winA, mapped.map((f) => positions(f, sh)), sh);
         if (k === 0) cost0 = cost;
-        if (cost < bestCost) { bestCost = cost; best = mapped; bestK = k; }
+        if (cost < bestCost) { bestCost = cost; bestK = k; }
       }
-      if (batch === 1 && !pinned) {
-        bestCost = seamCost(winA, best.slice(0, B).map((f) => positions(f, sh)), sh);
-        cost0 = bestCost;
-      } else if (pinned) { bestCost = NaN; cost0 = NaN; }
+      if (pinned) bestCost = NaN;
+      const clip = decompose(joints, bestK, T, sh, F);
+      const best = mapClip(clip, sh, a, anchorAndFacing(clip.slice(0, B).map((f) => positions(f, sh)), sh));
       blendOnto(out, best, sh, B);
       chosen.push({ action: steps[i].action, seed: (seed + bestK) >>> 0, frames: F, start, cost: bestCost, cost0, pinned });
     }

@@ -351,6 +351,7 @@ function generate(): Promise<void> {
 function showResult(r: ShownResult, previous: ShownResult | null) {
   const model = app.model!;
   // a sequence grows step by step: keep playing from where it is, frame the camera once it is whole
+  if (r.sequence) sequenceShownAt.push(performance.now());
   const growing = !!r.sequence && previous?.sequence?.text === r.sequence.text && previous.sequence.complete === false;
   const frameWhole = !!r.sequence?.complete && framedSequence !== r.sequence.text;
   if (r.sequence?.complete) framedSequence = r.sequence.text;
@@ -376,6 +377,8 @@ function showResult(r: ShownResult, previous: ShownResult | null) {
 }
 
 let framedSequence: string | null = null;
+/** When each part of a sequence reached the view (the bench reads it through the hook). */
+let sequenceShownAt: number[] = [];
 
 function onStateChange() {
   writeUrl();
@@ -873,6 +876,19 @@ const hook: ActformerHook = {
     const msPerRun: number[] = [];
     for (let i = 0; i < runs; i++) msPerRun.push((await model.generate(state.action, (state.seed + i) >>> 0, batch)).runMs);
     return { backend: model.backend, msPerRun };
+  },
+  timeSequence: async (text) => {
+    state.sequence = text;
+    state.variations = 1;
+    renderSequence();
+    writeUrl();
+    sequenceShownAt = [];
+    const t = performance.now();
+    await generate();
+    await app.idle();
+    const done = app.last?.sequence?.text === text && app.last.sequence.complete;
+    if (!done) throw new Error(`the sequence ${text} was not composed`);
+    return { firstMs: sequenceShownAt[0] - t, wholeMs: sequenceShownAt[sequenceShownAt.length - 1] - t, frames: app.last!.motion.frames, parts: sequenceShownAt.length };
   },
   firstMotionMs: () => firstMotionAt,
   loseWebGpuDevice: async () => {

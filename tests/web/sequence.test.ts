@@ -299,10 +299,14 @@ describe('sequence golden fixtures (Python vs onnxruntime-web WASM, <= 1e-4 m)',
         const m = r.motion;
         expect([m.persons, m.frames]).toEqual([c.joints.length, c.joints[0].length]);
         let worst = 0;
-        c.joints.forEach((person, p) => person.forEach((frame, t) => frame.forEach((xyz, j) => {
-          const o3 = jointOffset(m, 0, p, t, j);
-          for (let k = 0; k < 3; k++) worst = Math.max(worst, Math.abs(m.joints[o3 + k] - xyz[k]));
-        })));
+        c.joints.forEach((person, p) => {
+          person.forEach((frame, t) => {
+            frame.forEach((xyz, j) => {
+              const o3 = jointOffset(m, 0, p, t, j);
+              for (let k = 0; k < 3; k++) worst = Math.max(worst, Math.abs(m.joints[o3 + k] - xyz[k]));
+            });
+          });
+        });
         expect(worst, `${id} ${c.sequence}`).toBeLessThanOrEqual(1e-4);
       }
     } finally {
