@@ -47,6 +47,10 @@ interface Layout {
 
 const UP = new THREE.Vector3(0, 1, 0);
 
+/** Camera presets of the view. */
+export type ViewPreset = 'three-quarter' | 'front' | 'side' | 'top' | 'orbit';
+export const VIEW_PRESETS: readonly ViewPreset[] = ['three-quarter', 'front', 'side', 'top', 'orbit'];
+
 export class MotionRenderer {
   readonly renderer: THREE.WebGLRenderer;
   readonly scene = new THREE.Scene();
@@ -74,6 +78,13 @@ export class MotionRenderer {
   private needsLabelUpdate = true;
   private needsDraw = true;
   private boundsCenter = new THREE.Vector3();
+  /** How frameCamera() looks at the figures. */
+  private preset: ViewPreset = 'three-quarter';
+  /** Follow: the camera moves with the figures' centre (long sequences walk out of a fixed view). */
+  private follow = false;
+  private followCentre = new THREE.Vector3();
+  /** The largest one-frame extent around the figures' centre, over the whole motion. */
+  private localBox = new THREE.Box3();
   private boundsRadius = 1;
   private box = new THREE.Box3(new THREE.Vector3(-1, 0, -1), new THREE.Vector3(1, 1.8, 1));
   // scratch (no per-frame allocation)
@@ -206,8 +217,8 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     this.applyColours();
     this.setLabels(opts.labels ?? []);
     this.computeBounds();
-    if (opts.frame || layoutChanged) this.frameCamera();
     this.setFrame(this.framePosition);
+    if (opts.frame || layoutChanged) this.frameCamera();
   }
 
   /** Highlight one sample of a batch (others are drawn paler); -1 for none. */
@@ -277,17 +288,58 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     this.limbs.instanceMatrix.needsUpdate = true;
   }
 
+  /**
+   * Look from a preset direction (relative to where the figures face): three-quarter (the
+   * default), front, side, top, or orbit (three-quarter, slowly turning); reframes at once.
+   */
+  setView(preset: ViewPreset): void {
+    this.preset = preset;
+    this.controls.autoRotate = preset === 'orbit';
+    this.controls.autoRotateSpeed = 1.5;
+    this.frameCamera();
+  }
+
+  get view(): ViewPreset { return this.preset; }
+
+  /** Keep the figures' centre in view as they travel (orbiting and zooming still work). */
+  setFollow(on: boolean): void {
+    this.follow = on;
+    this.frameCamera();
+  }
+
+  get following(): boolean { return this.follow; }
+
+  /** How far the figures' centre travels over the motion (m, horizontal extent of the path). */
+  get travel(): number {
+    const whole = this.box.getSize(this.v0), one = this.localBox.getSize(this.v1);
+    return Math.max(whole.x - one.x, whole.z - one.z, 0);
+  }
+
+  /** The figures' centre (mean root, horizontal; height of the bounds' centre) at the shown pose. */
+  private poseCentre(out: THREE.Vector3): THREE.Vector3 {
+    const m = this.motion!;
+    const J = m.numJoints, figures = m.batch * m.persons;
+    let x = 0, z = 0;
+    for (let f = 0; f < figures; f++) { x += this.pose[f * J * 3]; z += this.pose[f * J * 3 + 2]; }
+    return out.set(x / figures, this.boundsCenter.y, z / figures);
+  }
+
   /** Point the camera so every figure, over every frame, is in view (front three-quarter view). */
   frameCamera(): void {
     const m = this.motion;
     if (!m) return;
-    const box = this.box;
+    // following: frame one frame's extent around the current centre, not the whole path
+    const box = this.follow
+      ? this.localBox.clone().translate(this.poseCentre(this.followCentre).clone().setY(0))
+      : this.box;
     const center = box.getCenter(new THREE.Vector3());
     const forward = this.facing(m);
     // Three-quarter view for one sample (28° off the facing direction), nearly frontal for a row
-    // of variations; look slightly down.
-    forward.applyAxisAngle(UP, m.batch > 1 ? 0.12 : 0.49);
-    const elev = m.batch > 1 ? 0.2 : 0.26;
+    // of variations; look slightly down. Presets turn from the facing direction.
+    const p = this.preset;
+    const turn = p === 'front' ? 0 : p === 'side' ? Math.PI / 2 : m.batch > 1 ? 0.12 : 0.49;
+    forward.applyAxisAngle(UP, turn);
+    const elev = p === 'top' ? 1.45 : p === 'front' || p === 'side' ? 0.08 : m.batch > 1 ? 0.2 : 0.26;
     const back = new THREE.Vector3(forward.x * Math.cos(elev), Math.sin(elev), forward.z * Math.cos(elev)).normalize();
     const right = new THREE.Vector3().crossVectors(UP, back).normalize();
     const camUp = new THREE.Vector3().crossVectors(back, right);
@@ -337,6 +389,20 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
 
   /** Render one frame (call from the animation loop). */
   render(): void {
+    if (this.follow && this.motion) {
+      // move camera and target by the centre's travel since the last frame
+      const c = this.poseCentre(this.v1);
+      this.dir.subVectors(c, this.followCentre).setY(0);
+      if (this.dir.lengthSq() > 0) {
+        this.camera.position.add(this.dir);
+        this.controls.target.add(this.dir);
+        this.setGround(this.floor.position.clone().add(this.dir), this.camera.position.distanceTo(this.controls.target));
+        this.sun.target.position.add(this.dir);
+        this.sun.position.add(this.dir);
+        this.followCentre.copy(c);
+        this.needsLabelUpdate = true;
+      }
+    }
     this.controls.update();
     this.draw();
   }
@@ -460,6 +526,30 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     }
     box.min.y = Math.min(box.min.y, 0);
     this.box.copy(box);
+    // every frame's joints about that frame's centre (mean root), for the follow view
+    const local = new THREE.Box3();
+    const figures = m.batch * m.persons;
+    for (let t = 0; t < m.frames; t++) {
+      let cx = 0, cz = 0;
+      for (let b = 0; b < m.batch; b++) {
+        for (let p = 0; p < m.persons; p++) {
+          const o = jointOffset(m, b, p, t, 0);
+          cx += m.joints[o] + shift[b * 3]; cz += m.joints[o + 2] + shift[b * 3 + 2];
+        }
+      }
+      cx /= figures; cz /= figures;
+      for (let b = 0; b < m.batch; b++) {
+        for (let p = 0; p < m.persons; p++) {
+          for (let j = 0; j < m.numJoints; j++) {
+            const o = jointOffset(m, b, p, t, j);
+            this.v0.set(m.joints[o] + shift[b * 3] - cx, m.joints[o + 1], m.joints[o + 2] + shift[b * 3 + 2] - cz);
+            local.expandByPoint(this.v0);
+          }
+        }
+      }
+    }
+    local.min.y = Math.min(local.min.y, 0);
+    this.localBox.copy(local);
     box.getCenter(this.boundsCenter);
     this.boundsRadius = box.getSize(this.v1).length() / 2;
   }

@@ -16,7 +16,7 @@ import {
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
 import { CanvasRecorder, webmType } from '../src/recorder';
-import { MotionRenderer, webglAvailable, WebGLUnavailableError } from '../src/renderer';
+import { MotionRenderer, VIEW_PRESETS, webglAvailable, WebGLUnavailableError, type ViewPreset } from '../src/renderer';
 import {
   DEFAULT_SEQUENCE_OPTIONS, formatSequence, parseSequence, SequenceError, sequenceLength, type SequenceStep,
 } from '../src/sequence';
@@ -74,6 +74,8 @@ const ui = {
   frameLabel: $('frame-label'),
   loop: $<HTMLInputElement>('loop'),
   speed: $<HTMLSelectElement>('speed'),
+  viewPreset: $<HTMLSelectElement>('view-preset'),
+  follow: $<HTMLInputElement>('follow'),
   statusBackend: $('status-backend'),
   statusTime: $('status-time'),
   statusSize: $('status-size'),
@@ -367,6 +369,11 @@ function showResult(r: ShownResult, previous: ShownResult | null) {
     labels: batch > 1 ? r.motion.seeds.map((s) => `seed ${s}`) : [],
     frame: relaid,
   });
+  // a whole sequence that travels far is followed, unless the user chose otherwise
+  if (renderer && frameWhole && !followChosen && renderer.travel > 3 && !renderer.following) {
+    ui.follow.checked = true;
+    renderer.setFollow(true);
+  }
   renderer?.setHighlight(batch > 1 ? selectedSample : -1);
   renderer?.setFrame(player.position);
   writeUrl();
@@ -377,6 +384,8 @@ function showResult(r: ShownResult, previous: ShownResult | null) {
 }
 
 let framedSequence: string | null = null;
+/** Whether the user set Follow themselves (then sequences do not switch it on). */
+let followChosen = false;
 /** When each part of a sequence reached the view (the bench reads it through the hook). */
 let sequenceShownAt: number[] = [];
 
@@ -791,6 +800,8 @@ function bindUi() {
   });
   ui.loop.addEventListener('change', () => { player.loop = ui.loop.checked; });
   ui.speed.addEventListener('change', () => { player.speed = Number(ui.speed.value); });
+  ui.viewPreset.addEventListener('change', () => renderer?.setView(ui.viewPreset.value as ViewPreset));
+  ui.follow.addEventListener('change', () => { followChosen = true; renderer?.setFollow(ui.follow.checked); });
 
   window.addEventListener('keydown', (e) => {
     if (e.ctrlKey || e.metaKey || e.altKey) return;
@@ -825,6 +836,19 @@ function bindUi() {
       case 'f':
       case 'F':
         renderer?.frameCamera();
+        break;
+      case 'v':
+      case 'V': {
+        const next = VIEW_PRESETS[(VIEW_PRESETS.indexOf(ui.viewPreset.value as ViewPreset) + 1) % VIEW_PRESETS.length];
+        ui.viewPreset.value = next;
+        renderer?.setView(next);
+        break;
+      }
+      case 'c':
+      case 'C':
+        ui.follow.checked = !ui.follow.checked;
+        followChosen = true;
+        renderer?.setFollow(ui.follow.checked);
         break;
       case 'l':
       case 'L':

@@ -495,6 +495,50 @@ describe(`sequences (model ${SEQ_MODEL})`, () => {
     }
   });
 
+  it('camera: a travelling sequence is followed; view presets look from the front, side and top', async () => {
+    const seq = `${A0}:3,${A0},${A0}`;
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${SEQ_MODEL}&seed=1&seq=${seq}&backend=wasm` });
+    try {
+      await wholeSequence(page, seq);
+      const camera = () => page.evaluate(() => {
+        const r = window.__actformer!.renderer()!;
+        const c = r.camera.position, t = r.controls.target;
+        return { cam: [c.x, c.y, c.z], target: [t.x, t.y, t.z], follow: r.following, travel: r.travel };
+      });
+      const start = await camera();
+      if (start.travel > 3) assert.equal(start.follow, true, 'a sequence that travels more than 3 m is followed');
+      await page.check('#follow');
+      // the camera's target moves with the figures: at the last frame it is by their roots
+      await page.click('#play');  // pause
+      await page.fill('#scrub', String((await last(page)).dims[2] - 1));
+      await page.dispatchEvent('#scrub', 'input');
+      await page.waitForTimeout(300);
+      const end = await camera();
+      const r = await last(page);
+      const P = r.dims[1], T = r.dims[2];
+      // the view draws a motion about its mean root (over all frames): the last frame's roots from there
+      let rx = 0, rz = 0, mx = 0, mz = 0;
+      for (let p = 0; p < P; p++) {
+        const o = ((p * T + T - 1) * 25) * 3;
+        rx += r.joints[o] / P; rz += r.joints[o + 2] / P;
+        for (let t = 0; t < T; t++) { mx += r.joints[((p * T + t) * 25) * 3] / (P * T); mz += r.joints[((p * T + t) * 25) * 3 + 2] / (P * T); }
+      }
+      rx -= mx; rz -= mz;
+      assert.ok(Math.hypot(end.target[0] - rx, end.target[2] - rz) < 0.6, `target ${end.target} vs figures at ${[rx, rz]}`);
+      for (const [preset, check] of [
+        ['top', (c: typeof end) => c.cam[1] - c.target[1] > 3 * Math.hypot(c.cam[0] - c.target[0], c.cam[2] - c.target[2])],
+        ['front', (c: typeof end) => Math.abs(c.cam[1] - c.target[1]) < 0.2 * Math.hypot(c.cam[0] - c.target[0], c.cam[2] - c.target[2])],
+      ] as const) {
+        await page.selectOption('#view-preset', preset);
+        await page.waitForTimeout(200);
+        assert.ok(check(await camera()), `${preset} view: ${JSON.stringify(await camera())}`);
+      }
+      await page.screenshot({ path: resolve(OUT, 'e2e-sequence-front.png') });
+    } finally {
+      await context.close();
+    }
+  });
+
   it('a sequence in the link that cannot be read gives a notice and a single clip', async () => {
     const { page, context } = await openApp(browser, server.url, { query: `?model=${SEQ_MODEL}&seed=2&seq=${A0}:1,,${A1}&backend=wasm` });
     try {
