@@ -284,7 +284,18 @@ function seamCost(outPos: Float64Array[], candPos: Float64Array[], sh: Shape): n
       }
     }
   }
-  return pose / (B * P * J) + VELOCITY_WEIGHT * vel / ((B - 1) * P * J);
+  // each person's horizontal place about the persons' mean root, per frame (0 for one person)
+  let place = 0;
+  if (P > 1) {
+    for (let s = 0; s < B; s++) {
+      const a = outPos[s], c = candPos[s];
+      let ax = 0, az = 0, cx = 0, cz = 0;
+      for (let p = 0; p < P; p++) { ax += a[p * J * 3]; az += a[p * J * 3 + 2]; cx += c[p * J * 3]; cz += c[p * J * 3 + 2]; }
+      ax /= P; az /= P; cx /= P; cz /= P;
+      for (let p = 0; p < P; p++) place += norm2(a[p * J * 3] - ax - (c[p * J * 3] - cx), a[p * J * 3 + 2] - az - (c[p * J * 3 + 2] - cz));
+    }
+  }
+  return pose / (B * P * J) + VELOCITY_WEIGHT * vel / ((B - 1) * P * J) + place / (B * P);
 }
 
 const smoothstep = (x: number) => x * x * (3 - 2 * x);
@@ -416,13 +427,16 @@ function footCleanup(frames: Frame[], sh: Shape): void {
         const along = px * ex + py * ey + pz * ez;
         px -= along * ex; py -= along * ey; pz -= along * ez;
         const pn = norm3(px, py, pz);
-        if (pn < 1e-9) continue;
-        px /= pn; py /= pn; pz /= pn;
-        const kx = x[h] + l1 * (cosA * ex + sinA * px), ky = x[h + 1] + l1 * (cosA * ey + sinA * py), kz = x[h + 2] + l1 * (cosA * ez + sinA * pz);
+        let kx = x[kn], ky = x[kn + 1], kz = x[kn + 2];  // a straight leg: the knee stays, the ankle moves
+        if (pn >= 1e-9) {
+          px /= pn; py /= pn; pz /= pn;
+          kx = x[h] + l1 * (cosA * ex + sinA * px); ky = x[h + 1] + l1 * (cosA * ey + sinA * py); kz = x[h + 2] + l1 * (cosA * ez + sinA * pz);
+        }
         const axp = x[h] + d * ex, ayp = x[h + 1] + d * ey, azp = x[h + 2] + d * ez;
         const f = frames[t];
         const ku = (p * J + knee) * 3, au = (p * J + ankle) * 3;
-        f[ku] = (kx - x[h]) / l1; f[ku + 1] = (ky - x[h + 1]) / l1; f[ku + 2] = (kz - x[h + 2]) / l1;
+        const kl = norm3(kx - x[h], ky - x[h + 1], kz - x[h + 2]) || 1;
+        f[ku] = (kx - x[h]) / kl; f[ku + 1] = (ky - x[h + 1]) / kl; f[ku + 2] = (kz - x[h + 2]) / kl;
         const an = norm3(axp - kx, ayp - ky, azp - kz) || 1;
         f[au] = (axp - kx) / an; f[au + 1] = (ayp - ky) / an; f[au + 2] = (azp - kz) / an;
       }
@@ -532,6 +546,8 @@ export async function composeSequence(model: SequenceModel, steps: SequenceStep[
     blendOnto(out, mapClip(first, sh, a, b), sh, B);
   }
   const frames = finish(out, N, theta, sh, opts);
+  // with loop the output starts B frames into the first clip
+  if (opts.loop) for (const c of chosen) c.start = Math.max(0, c.start - B);
   return { motion: toMotion(frames, sh, model.fps, steps[0].action, firstSeed), steps: chosen, complete: true };
 }
 

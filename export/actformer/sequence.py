@@ -27,6 +27,7 @@ LEGS = ((12, 13, 14), (16, 17, 18))   # (hip, knee, ankle); the foot (15, 19) ke
 ANKLES = (14, 18)
 CONTACT_HEIGHT_M, CONTACT_STEP_M, MIN_RUN, RAMP = 0.06, 0.02, 4, 3
 VELOCITY_WEIGHT = 10.0
+MAX_STEPS = 64
 
 
 @dataclass
@@ -63,10 +64,14 @@ class SequenceOptions:
 # --------------------------------------------------------------------------- text form
 
 def _find_class(action, classes):
-    """Exact name, then exact label, then a decimal index (as actformer.generate.resolve_action)."""
+    """Exact name, then name or label ignoring case (names first), then a decimal index."""
+    for c in classes:
+        if c.get("name") == action:
+            return int(c["index"])
+    low = action.lower()
     for key in ("name", "label"):
         for c in classes:
-            if c.get(key) == action:
+            if str(c.get(key, "")).lower() == low:
                 return int(c["index"])
     if action.isascii() and action.isdigit() and int(action) < len(classes):
         return int(action)
@@ -76,18 +81,22 @@ def _find_class(action, classes):
 def parse_sequence(text, classes, frames, blend=8):
     """"walk:7,bye,bow:*:40" -> [Step]. `classes`: the model's [{index, name, label}], `frames` its T,
     `blend` the B the frames are checked against ([2B, T]). ValueError names the bad step."""
-    if not text:
+    if not text or not text.strip():
         raise ValueError("the sequence is empty: give at least one step, e.g. 'walk:7,bow'")
-    raw_steps = text.split(",")
+    raw_steps = [r.strip() for r in text.strip().split(",")]
+    if len(raw_steps) > MAX_STEPS:
+        raise ValueError(f"the sequence has {len(raw_steps)} steps; at most {MAX_STEPS}")
     steps = []
     for i, raw in enumerate(raw_steps):
         where = f"step {i + 1} of {len(raw_steps)} ({raw!r})"
         if raw == "":
             raise ValueError(f"{where} is empty (two commas in a row, or one at an end?)")
-        fields = raw.split(":")
+        fields = [f.strip() for f in raw.split(":")]
         if len(fields) > 3:
             raise ValueError(f"{where}: too many ':' fields; a step is action[:seed[:frames]]")
         action, seed, count = fields[0], (fields[1] if len(fields) > 1 else ""), (fields[2] if len(fields) > 2 else None)
+        if count == "":
+            count = None  # an empty frames field: the default
         cls = _find_class(action, classes)
         if cls is None:
             names = ", ".join(c["name"] for c in classes)
@@ -199,10 +208,17 @@ def rigid_map(m, yaw, a_from, a_to):
 
 
 def seam_cost(pos_a, pos_c):
-    """Step 4: mean root-relative pose distance + 10 x mean per-frame velocity distance (m)."""
+    """Step 4: mean root-relative pose distance + 10 x mean per-frame velocity distance + mean
+    distance of each person's horizontal place about the persons' anchor (0 for one person), m."""
     pose = (pos_a - pos_a[..., :1, :]) - (pos_c - pos_c[..., :1, :])
     vel = np.diff(pos_a, axis=1) - np.diff(pos_c, axis=1)
-    return float(np.linalg.norm(pose, axis=-1).mean() + VELOCITY_WEIGHT * np.linalg.norm(vel, axis=-1).mean())
+
+    def places(pos):  # [P, B, 2]: each root about the frame's mean root
+        r = pos[:, :, 0, [0, 2]]
+        return r - r.mean(axis=0, keepdims=True)
+    place = places(pos_a) - places(pos_c)
+    return float(np.linalg.norm(pose, axis=-1).mean() + VELOCITY_WEIGHT * np.linalg.norm(vel, axis=-1).mean()
+                 + np.linalg.norm(place, axis=-1).mean())
 
 
 def slerp(a, c, w):
@@ -357,6 +373,8 @@ def foot_cleanup(m, lengths):
                 w, x = weight[t], pos[p, t, ankle]
                 target = np.array([(1 - w) * x[0] + w * hold[t, 0], x[1], (1 - w) * x[2] + w * hold[t, 1]])
                 h = pos[p, t, hip]
+                if np.linalg.norm(target - h) < 1e-12:
+                    continue  # no direction to reach along: the frame stays as it was
                 k_new, a_new = two_bone_ik(h, pos[p, t, knee], target, l1, l2)
                 out[p, t, knee] = (k_new - h) / np.linalg.norm(k_new - h)
                 out[p, t, ankle] = (a_new - k_new) / np.linalg.norm(a_new - k_new)

@@ -118,6 +118,8 @@ CLASSES = [{"index": 0, "name": "walk", "label": "walk"}, {"index": 1, "name": "
     ("2", [Step(2)]),
     ("wave goodbye (one hand):3", [Step(1, 3)]),
     ("walk:7,bye,bow:*:40,1::60", [Step(0, 7), Step(1), Step(2, None, 40), Step(1, None, 60)]),
+    # as the page reads it: spaces around steps and fields, names and labels in any case, empty frames
+    (" Walk : 7 , WAVE GOODBYE (one hand) ,bow:1:", [Step(0, 7), Step(1), Step(2, 1)]),
 ])
 def test_parse_good_forms(text, steps):
     assert parse_sequence(text, CLASSES, frames=60, blend=8) == steps
@@ -129,14 +131,14 @@ def test_parse_good_forms(text, steps):
     ("walk,", ["step 2 of 2", "empty"]),
     ("walk,dance:3", ["step 2 of 2", "'dance:3'", "unknown action 'dance'", "walk, bye, bow"]),
     ("3", ["step 1", "unknown action '3'"]),
-    ("Walk", ["unknown action 'Walk'"]),
+    ("Wlak", ["unknown action 'Wlak'"]),
     ("walk:x", ["step 1", "seed 'x'", "[0, 4294967295]"]),
     ("walk:-1", ["seed '-1'"]),
     ("bow,walk:4294967296", ["step 2", "seed '4294967296'"]),
     ("walk:1:10", ["step 1", "frames 10", "[16, 60]"]),
     ("walk,bye:1:61", ["step 2", "frames 61"]),
     ("walk:1:4o", ["step 1", "frames '4o'"]),
-    ("walk:1:", ["step 1", "frames ''"]),
+    (",".join(["walk"] * 65), ["65 steps", "at most 64"]),
     ("walk:1:40:2", ["step 1", "too many"]),
 ])
 def test_parse_bad_forms_name_the_step(text, words):
