@@ -152,6 +152,8 @@ export function parseNpy(bytes: Uint8Array): { data: Float32Array | Float64Array
 
 export interface RigJoint {
   name: string;
+  /** The skeleton's own name of this joint (helpers: "<Parent>_to_<Child>"), whatever `name` is. */
+  sourceName: string;
   parent: number; // rig index, -1 for the root
   /** Skeleton joint this rig joint sits on (helpers sit on their branching parent). */
   joint: number;
@@ -189,8 +191,28 @@ function primaryChild(sk: Skeleton, j: number): number {
   return tip ?? ch[0];
 }
 
+/**
+ * Bone names a humanoid retargeter maps on its own (Mixamo's, as Blender, Unity's Humanoid and
+ * Unreal's IK retargeter read them), for the NTU-25 joints and the rig's branch helpers: the
+ * clavicles are the helpers from SpineShoulder to the shoulders, the hip helpers take the CMU
+ * BVH names. The rest pose is the rig's T-pose either way (facing +Z, left arm along +X, Y up).
+ */
+export const MIXAMO_NAMES: Readonly<Record<string, string>> = {
+  SpineBase: 'Hips', SpineMid: 'Spine', SpineShoulder: 'Spine1', Neck: 'Neck', Head: 'Head',
+  SpineShoulder_to_ShoulderLeft: 'LeftShoulder', ShoulderLeft: 'LeftArm', ElbowLeft: 'LeftForeArm', WristLeft: 'LeftHand',
+  HandLeft: 'LeftHandMiddle1', HandTipLeft: 'LeftHandMiddle4', HandLeft_to_ThumbLeft: 'LeftHandThumb1', ThumbLeft: 'LeftHandThumb4',
+  SpineShoulder_to_ShoulderRight: 'RightShoulder', ShoulderRight: 'RightArm', ElbowRight: 'RightForeArm', WristRight: 'RightHand',
+  HandRight: 'RightHandMiddle1', HandTipRight: 'RightHandMiddle4', HandRight_to_ThumbRight: 'RightHandThumb1', ThumbRight: 'RightHandThumb4',
+  SpineBase_to_HipLeft: 'LHipJoint', HipLeft: 'LeftUpLeg', KneeLeft: 'LeftLeg', AnkleLeft: 'LeftFoot', FootLeft: 'LeftToeBase',
+  SpineBase_to_HipRight: 'RHipJoint', HipRight: 'RightUpLeg', KneeRight: 'RightLeg', AnkleRight: 'RightFoot', FootRight: 'RightToeBase',
+};
+
+/** How rig joints are named: the skeleton's own names, or Mixamo's (MIXAMO_NAMES). */
+export type RigNaming = 'skeleton' | 'mixamo';
+
 /** Build the rig hierarchy for a skeleton with limb lengths (metres). */
-export function buildRigHierarchy(sk: Skeleton, lengths: ArrayLike<number>): RigJoint[] {
+export function buildRigHierarchy(sk: Skeleton, lengths: ArrayLike<number>, naming: RigNaming = 'skeleton'): RigJoint[] {
+  const rename = (n: string) => (naming === 'mixamo' ? MIXAMO_NAMES[n] ?? n : n);
   const rig: RigJoint[] = [];
   const rigOf = new Array<number>(sk.names.length).fill(-1);
   const add = (j: RigJoint) => { rig.push(j); if (j.parent >= 0) rig[j.parent].children.push(rig.length - 1); return rig.length - 1; };
@@ -198,7 +220,7 @@ export function buildRigHierarchy(sk: Skeleton, lengths: ArrayLike<number>): Rig
     const p = sk.parents[j];
     const offset = p < 0 ? new THREE.Vector3() : restVector(sk, j).multiplyScalar(lengths[j]);
     const me = add({
-      name: sk.names[j], parent: rigParent, joint: j, helper: false, offset, children: [],
+      name: rename(sk.names[j]), sourceName: sk.names[j], parent: rigParent, joint: j, helper: false, offset, children: [],
       aims: -1, restDir: restVector(sk, j),
     });
     rigOf[j] = me;
@@ -209,8 +231,9 @@ export function buildRigHierarchy(sk: Skeleton, lengths: ArrayLike<number>): Rig
     visit(primary, me);
     for (const c of kids) {
       if (c === primary) continue;
+      const helper = `${sk.names[j]}_to_${sk.names[c]}`;
       const h = add({
-        name: `${sk.names[j]}_to_${sk.names[c]}`, parent: me, joint: j, helper: true,
+        name: rename(helper), sourceName: helper, parent: me, joint: j, helper: true,
         offset: new THREE.Vector3(), children: [], aims: c, restDir: restVector(sk, c),
       });
       visit(c, h);
@@ -225,7 +248,9 @@ export function buildRigHierarchy(sk: Skeleton, lengths: ArrayLike<number>): Rig
  * (their mean over frames; or `limbLengths` when given), rotations aiming every bone at the
  * generated joint positions — directions are exact, positions as exact as the bones are rigid.
  */
-export function buildRig(motion: Motion, sk: Skeleton, person: number, sample = 0, limbLengths?: ArrayLike<number>): Rig {
+export function buildRig(
+  motion: Motion, sk: Skeleton, person: number, sample = 0, limbLengths?: ArrayLike<number>, naming: RigNaming = 'skeleton',
+): Rig {
   const J = motion.numJoints, T = motion.frames;
   const pos = (t: number, j: number, out: THREE.Vector3) => {
     const o = jointOffset(motion, sample, person, t, j);
@@ -240,7 +265,7 @@ export function buildRig(motion: Motion, sk: Skeleton, person: number, sample = 
     for (let t = 0; t < T; t++) s += pos(t, j, a).distanceTo(pos(t, sk.parents[j], b));
     lengths[j] = s / T;
   }
-  const rig = buildRigHierarchy(sk, lengths);
+  const rig = buildRigHierarchy(sk, lengths, naming);
   const R = rig.length;
   const rootPosition = new Float64Array(T * 3);
   const local = new Float64Array(T * R * 4);
@@ -316,12 +341,14 @@ export interface BvhOptions {
   /** Scale from metres (default 100: centimetres, the usual BVH unit). */
   scale?: number;
   limbLengths?: ArrayLike<number>;
+  /** Bone names: the skeleton's (default) or Mixamo's, for retargeting onto a humanoid rig. */
+  naming?: RigNaming;
 }
 
 /** BVH text for one person of one sample. Channels: root XYZ position + ZXY Euler rotations. */
 export function motionToBvh(motion: Motion, sk: Skeleton, person: number, sample = 0, opts: BvhOptions = {}): string {
   const scale = opts.scale ?? 100;
-  const rig = buildRig(motion, sk, person, sample, opts.limbLengths);
+  const rig = buildRig(motion, sk, person, sample, opts.limbLengths, opts.naming);
   const R = rig.joints.length;
   const fmt = (x: number) => (Math.abs(x) < 5e-7 ? '0.000000' : x.toFixed(6));
   const lines: string[] = ['HIERARCHY'];
@@ -374,6 +401,11 @@ export interface GlbOptions {
   limbLengths?: ArrayLike<number>;
   /** Person indices to include (default all). */
   persons?: number[];
+  /**
+   * Bone names: the skeleton's (default, every person prefixed P1_, P2_, …) or Mixamo's (person 1
+   * unprefixed so a retargeter maps it as is; others P2_, …).
+   */
+  naming?: RigNaming;
 }
 
 /** Scene with one skinned, animated figure per person, plus the animation clip. */
@@ -385,8 +417,8 @@ export function buildAnimatedScene(motion: Motion, sk: Skeleton, sample = 0, opt
   const times = Float32Array.from({ length: motion.frames }, (_, t) => t / motion.fps);
   const persons = opts.persons ?? Array.from({ length: motion.persons }, (_, p) => p);
   for (const p of persons) {
-    const rig = buildRig(motion, sk, p, sample, opts.limbLengths);
-    const prefix = `P${p + 1}_`;
+    const rig = buildRig(motion, sk, p, sample, opts.limbLengths, opts.naming);
+    const prefix = opts.naming === 'mixamo' && p === persons[0] ? '' : `P${p + 1}_`;
     const bones = rig.joints.map((rj) => {
       const bone = new THREE.Bone();
       bone.name = prefix + rj.name;
@@ -444,7 +476,7 @@ function figureGeometry(rig: Rig, bones: THREE.Bone[]): THREE.BufferGeometry {
   const up = new THREE.Vector3(0, 1, 0);
   rig.joints.forEach((rj, r) => {
     if (rj.helper) return;
-    const rad = JOINT_STYLES[jointKind(rj.name)].glbJoint;
+    const rad = JOINT_STYLES[jointKind(rj.sourceName)].glbJoint;
     m.compose(world[r], q.identity(), s.set(rad, rad, rad));
     push(new THREE.SphereGeometry(1, 12, 8), m, r);
   });
@@ -455,7 +487,7 @@ function figureGeometry(rig: Rig, bones: THREE.Bone[]): THREE.BufferGeometry {
     const d = new THREE.Vector3().subVectors(to, from);
     const len = d.length();
     if (len < 1e-6) return;
-    const rad = JOINT_STYLES[jointKind(rj.name)].glbLimb;
+    const rad = JOINT_STYLES[jointKind(rj.sourceName)].glbLimb;
     q.setFromUnitVectors(up, d.normalize());
     m.compose(from, q, s.set(rad, len, rad));
     push(new THREE.CylinderGeometry(1, 1, 1, 10, 1, false).translate(0, 0.5, 0), m, rj.parent);

@@ -16,6 +16,7 @@ import {
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
 import { CanvasRecorder, webmType } from '../src/recorder';
+import { zipStore, type ZipEntry } from '../src/zip';
 import { MotionRenderer, VIEW_PRESETS, webglAvailable, WebGLUnavailableError, type ViewPreset } from '../src/renderer';
 import {
   DEFAULT_SEQUENCE_OPTIONS, formatSequence, parseSequence, SequenceError, sequenceLength, type SequenceStep,
@@ -48,6 +49,8 @@ const ui = {
   auto: $<HTMLInputElement>('auto'),
   downloads: $('downloads'),
   downloadsBvh: $('downloads-bvh'),
+  downloadsAll: $('downloads-all'),
+  rigNames: $<HTMLInputElement>('rig-names'),
   downloadSample: $('download-sample'),
   backend: $<HTMLSelectElement>('backend'),
   fp16Row: $('fp16-row'),
@@ -607,7 +610,12 @@ function updateDownloads() {
   const m = app.last?.motion;
   // a sequence is exported whole: wait for its last step
   const enabled = !!m && !!app.model && app.last?.sequence?.complete !== false;
-  ui.downloads.querySelectorAll('button').forEach((b) => { b.disabled = !enabled || (b.dataset.download === 'webm' && (!renderer || !webmType())); });
+  ui.downloads.querySelectorAll('button').forEach((b) => {
+    const needsView = b.dataset.download === 'webm' ? !renderer || !webmType() : b.dataset.download === 'gif' ? !renderer : false;
+    b.disabled = !enabled || needsView;
+  });
+  ui.downloadsAll.hidden = !m || m.batch < 2;
+  ui.downloadsAll.querySelectorAll('button').forEach((b) => { b.disabled = !enabled; });
   ui.downloadSample.textContent = m && m.batch > 1 ? `(seed ${m.seeds[selectedSample]})` : '';
   const persons = m?.persons ?? 0;
   if (ui.downloadsBvh.childElementCount !== persons) {
@@ -633,17 +641,35 @@ async function download(kind: string, person = 0) {
   if (!ctx || !m) return;
   const s = Math.min(selectedSample, m.batch - 1);
   const base = exportBaseName(ctx, m, s);
+  const naming = ui.rigNames.checked ? 'mixamo' as const : 'skeleton' as const;
+  const bvhName = (b: string, p: number) => `${b}${m.persons > 1 ? `_person${p + 1}` : ''}${naming === 'mixamo' ? '_mixamo' : ''}.bvh`;
+  const glbName = (b: string) => `${b}${naming === 'mixamo' ? '_mixamo' : ''}.glb`;
   try {
     if (kind === 'json') downloadBlob(motionToJson(m, ctx, s), `${base}.json`, 'application/json');
     else if (kind === 'npy') downloadBlob(motionToNpy(m, s) as Uint8Array<ArrayBuffer>, `${base}.npy`, 'application/octet-stream');
     else if (kind === 'bvh') {
-      const suffix = m.persons > 1 ? `_person${person + 1}` : '';
-      downloadBlob(motionToBvh(m, ctx.skeleton, person, s), `${base}${suffix}.bvh`, 'text/plain');
+      downloadBlob(motionToBvh(m, ctx.skeleton, person, s, { naming }), bvhName(base, person), 'text/plain');
     } else if (kind === 'webm') {
       await recordVideo(base);
       return;
+    } else if (kind === 'gif') {
+      await recordGif(base);
+      return;
     } else if (kind === 'glb') {
-      downloadBlob(await motionToGlb(m, ctx.skeleton, s, { colours: PERSON_COLOURS }), `${base}.glb`, 'model/gltf-binary');
+      downloadBlob(await motionToGlb(m, ctx.skeleton, s, { colours: PERSON_COLOURS, naming }), glbName(base), 'model/gltf-binary');
+    } else if (kind === 'zip') {
+      // every variation: its JSON, NPY, GLB and a BVH per person
+      const enc = new TextEncoder();
+      const files: ZipEntry[] = [];
+      for (let b = 0; b < m.batch; b++) {
+        const name = exportBaseName(ctx, m, b);
+        files.push({ name: `${name}.json`, data: enc.encode(motionToJson(m, ctx, b)) });
+        files.push({ name: `${name}.npy`, data: motionToNpy(m, b) });
+        files.push({ name: glbName(name), data: new Uint8Array(await motionToGlb(m, ctx.skeleton, b, { colours: PERSON_COLOURS, naming })) });
+        for (let p = 0; p < m.persons; p++) files.push({ name: bvhName(name, p), data: enc.encode(motionToBvh(m, ctx.skeleton, p, b, { naming })) });
+      }
+      const zipName = `${base.replace(/_seed\d+$/, '')}_seeds${m.seeds[0]}-${m.seeds[m.batch - 1]}.zip`;
+      downloadBlob(zipStore(files) as Uint8Array<ArrayBuffer>, zipName, 'application/zip');
     }
     log('download', `${kind} ${base}`);
   } catch (e) {
@@ -676,6 +702,57 @@ async function recordVideo(base: string) {
     updateDownloads();
   }
 }
+/**
+ * Render the clip frame by frame (every other frame at 30 fps: GIF delays are in 1/100 s) into a
+ * GIF of at most 480 px across, with the view's camera, and download it.
+ */
+async function recordGif(base: string) {
+  if (!renderer) { notify('There is no 3D view to record (WebGL is unavailable).', 'error'); return; }
+  const r = renderer;
+  const button = ui.downloads.querySelector<HTMLButtonElement>('[data-download="gif"]')!;
+  button.disabled = true;
+  const wasPlaying = player.playing, position = player.position;
+  player.playing = false;
+  try {
+    const { GIFEncoder, quantize, applyPalette } = await import('gifenc');
+    const w = Math.min(480, ui.canvas.width), h = Math.round((w * ui.canvas.height) / ui.canvas.width);
+    const copy = document.createElement('canvas');
+    copy.width = w;
+    copy.height = h;
+    const ctx = copy.getContext('2d', { willReadFrequently: true })!;
+    const step = player.fps > 20 ? 2 : 1;
+    const delay = Math.round((1000 * step) / player.fps);
+    const gif = GIFEncoder();
+    const t0 = performance.now();
+    let frames = 0;
+    for (let t = 0; t < player.frames; t += step) {
+      r.setFrame(t);
+      r.render();
+      ctx.drawImage(ui.canvas, 0, 0, w, h);  // same task as the draw: the buffer is still there
+      const { data } = ctx.getImageData(0, 0, w, h);
+      const palette = quantize(data, 256, { format: 'rgb444' });
+      gif.writeFrame(applyPalette(data, palette, 'rgb444'), w, h, { palette, delay });
+      frames++;
+      if (frames % 8 === 0) {
+        button.textContent = `GIF ${Math.round((100 * t) / player.frames)}%`;
+        await new Promise((ok) => setTimeout(ok, 0));
+      }
+    }
+    gif.finish();
+    const bytes = gif.bytes();
+    log('record', `${base}.gif: ${frames} frames, ${w}×${h}, ${delay} ms each, ${bytes.length} bytes in ${Math.round(performance.now() - t0)} ms`);
+    downloadBlob(bytes as Uint8Array<ArrayBuffer>, `${base}.gif`, 'image/gif');
+  } catch (e) {
+    notify(`GIF recording failed: ${errorText(e)}`, 'error');
+  } finally {
+    player.position = position;
+    player.playing = wasPlaying;
+    r.setFrame(position);
+    button.textContent = 'GIF';
+    updateDownloads();
+  }
+}
+
 /** The recording in progress: the render loop copies each drawn frame into it. */
 let recording: CanvasRecorder | null = null;
 
@@ -766,6 +843,10 @@ function bindUi() {
     if (await selectModel(state.model)) onStateChange();
   });
   ui.downloads.addEventListener('click', (e) => {
+    const b = (e.target as HTMLElement).closest('button');
+    if (b?.dataset.download) void download(b.dataset.download);
+  });
+  ui.downloadsAll.addEventListener('click', (e) => {
     const b = (e.target as HTMLElement).closest('button');
     if (b?.dataset.download) void download(b.dataset.download);
   });

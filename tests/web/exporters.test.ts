@@ -7,7 +7,7 @@ import * as THREE from 'three';
 import { BVHLoader } from 'three/examples/jsm/loaders/BVHLoader.js';
 import { beforeAll, describe, expect, it } from 'vitest';
 import {
-  buildRig, motionToBvh, motionToGlb, motionToJson, motionToNpy, npyBytes, parseNpy, rigPositions,
+  buildRig, MIXAMO_NAMES, motionToBvh, motionToGlb, motionToJson, motionToNpy, npyBytes, parseNpy, rigPositions,
   exportBaseName, type MotionJson,
 } from '../../src/exporters';
 import { ActFormerModel } from '../../src/model';
@@ -156,6 +156,82 @@ describe('BVH', () => {
   });
 });
 
+describe('retarget-friendly BVH and GLB (Mixamo bone names, T-pose rest)', () => {
+  /** BVH hierarchy: each joint's parent name and rest offset (cm), read from the text itself. */
+  function hierarchy(text: string) {
+    const joints = new Map<string, { parent: string | null; offset: number[] }>();
+    const stack: string[] = [];
+    let pending: string | null = null;
+    for (const line of text.slice(0, text.indexOf('MOTION')).split('\n').map((l) => l.trim())) {
+      const m = /^(ROOT|JOINT) (\S+)$/.exec(line);
+      if (m) { pending = m[2]; joints.set(pending, { parent: stack.at(-1) ?? null, offset: [] }); continue; }
+      if (line === 'End Site') { pending = '#end'; continue; }
+      if (line === '{') { stack.push(pending ?? '#end'); pending = null; continue; }
+      if (line === '}') { stack.pop(); continue; }
+      const o = /^OFFSET (\S+) (\S+) (\S+)$/.exec(line);
+      if (o && stack.at(-1) !== '#end') joints.get(stack.at(-1)!)!.offset = o.slice(1).map(Number);
+    }
+    return joints;
+  }
+
+  it('names every bone as Mixamo does, in a humanoid hierarchy, and replays the joints (≤ 1 cm)', () => {
+    const text = motionToBvh(motion, skeleton, 0, 0, { naming: 'mixamo' });
+    const h = hierarchy(text);
+    const chain = (name: string) => {
+      const out = [name];
+      for (let p = h.get(name)?.parent; p; p = h.get(p)?.parent ?? null) out.push(p);
+      return out.reverse().join(' > ');
+    };
+    expect(text.startsWith('HIERARCHY\nROOT Hips\n')).toBe(true);
+    expect(chain('Head')).toBe('Hips > Spine > Spine1 > Neck > Head');
+    expect(chain('LeftHand')).toBe('Hips > Spine > Spine1 > LeftShoulder > LeftArm > LeftForeArm > LeftHand');
+    expect(chain('RightHandThumb4')).toBe('Hips > Spine > Spine1 > RightShoulder > RightArm > RightForeArm > RightHand > RightHandMiddle1 > RightHandThumb1 > RightHandThumb4');
+    expect(chain('LeftToeBase')).toBe('Hips > LHipJoint > LeftUpLeg > LeftLeg > LeftFoot > LeftToeBase');
+    expect(chain('RightToeBase')).toBe('Hips > RHipJoint > RightUpLeg > RightLeg > RightFoot > RightToeBase');
+    expect(new Set(h.keys())).toEqual(new Set(Object.values(MIXAMO_NAMES)));
+    // T-pose rest, facing +Z: arms straight out along ±X, legs straight down, feet forward, spine up
+    const off = (n: string) => h.get(n)!.offset;
+    const along = (n: string, axis: number, sign: number) => {
+      const o = off(n), len = Math.hypot(...o);
+      expect(sign * o[axis] / len, `${n} ${o}`).toBeGreaterThan(0.95);
+    };
+    for (const n of ['LeftForeArm', 'LeftHand', 'LeftArm']) along(n, 0, 1);
+    for (const n of ['RightForeArm', 'RightHand', 'RightArm']) along(n, 0, -1);
+    for (const n of ['LeftLeg', 'LeftFoot', 'RightLeg', 'RightFoot']) along(n, 1, -1);
+    for (const n of ['Spine', 'Spine1', 'Neck', 'Head']) along(n, 1, 1);
+    expect(off('LeftToeBase')[2]).toBeGreaterThan(0);
+    // the motion replays: joint positions from the BVH equal the model's
+    const { skeleton: bvhSkel, clip } = new BVHLoader().parse(text);
+    const byName = new Map(bvhSkel.bones.map((b) => [b.name, b]));
+    let posed = -1;
+    const err = worstJointError((_p, t, j) => {
+      if (posed !== t) {
+        for (const track of clip.tracks) {
+          const [name, prop] = track.name.split('.');
+          const bone = byName.get(name)!;
+          if (prop === 'position') bone.position.fromArray(track.values, t * 3);
+          else bone.quaternion.fromArray(track.values, t * 4);
+        }
+        bvhSkel.bones[0].updateMatrixWorld(true);
+        posed = t;
+      }
+      return byName.get(MIXAMO_NAMES[skeleton.names[j]])!.getWorldPosition(new THREE.Vector3()).multiplyScalar(1 / 100);
+    }, motion, 0, [0]);
+    expect(err).toBeLessThanOrEqual(0.01);
+  });
+
+  it('GLB: person 1 carries the plain Mixamo names, further persons a P2_ prefix', async () => {
+    if (typeof (globalThis as { FileReader?: unknown }).FileReader === 'undefined') installFileReader();
+    const glb = new Uint8Array(await motionToGlb(motion, skeleton, 0, { naming: 'mixamo' }));
+    const dv = new DataView(glb.buffer, glb.byteOffset, glb.byteLength);
+    const gltf = JSON.parse(new TextDecoder().decode(glb.subarray(20, 20 + dv.getUint32(12, true))).trim());
+    const names = new Set(gltf.nodes.map((n: { name?: string }) => n.name));
+    for (const n of ['Hips', 'Spine1', 'LeftArm', 'LeftUpLeg', 'RightToeBase']) expect(names.has(n)).toBe(true);
+    if (motion.persons > 1) expect(names.has('P2_Hips')).toBe(true);
+    expect(gltf.animations[0].channels.length).toBeGreaterThan(0);
+  });
+});
+
 describe('glTF binary', () => {
   it('writes a GLB with a skin per person and a skeleton animation', async () => {
     if (typeof (globalThis as { FileReader?: unknown }).FileReader === 'undefined') installFileReader();
@@ -191,3 +267,36 @@ function installFileReader() {
   }
   (globalThis as { FileReader?: unknown }).FileReader = FR;
 }
+
+describe('ZIP (every variation in one download)', () => {
+  it('stores files that read back byte for byte, CRCs checked; unzip(1) agrees', async () => {
+    const { zipStore, unzipStore, crc32 } = await import('../../src/zip');
+    expect(crc32(new TextEncoder().encode('123456789'))).toBe(0xcbf43926);  // the CRC-32 check value
+    const files = [
+      { name: 'a_seed1.json', data: new TextEncoder().encode(motionToJson(motion, { modelId: 'm', skeleton }, 0)) },
+      { name: 'a_seed1.npy', data: motionToNpy(motion, 0) },
+      { name: 'ünïcode.bvh', data: new TextEncoder().encode(motionToBvh(motion, skeleton, 0, 0)) },
+    ];
+    const zip = zipStore(files);
+    const back = unzipStore(zip);
+    expect(back.map((f) => f.name)).toEqual(files.map((f) => f.name));
+    back.forEach((f, i) => { expect(Buffer.from(f.data).equals(Buffer.from(files[i].data))).toBe(true); });
+    expect(() => zipStore([files[0], files[0]])).toThrow(/duplicate/);
+    // an independent reader: Info-ZIP's unzip, where installed
+    const { execFileSync } = await import('node:child_process');
+    const { mkdtempSync, writeFileSync, rmSync } = await import('node:fs');
+    const { join } = await import('node:path');
+    const { tmpdir } = await import('node:os');
+    let listing = '';
+    const dir = mkdtempSync(join(tmpdir(), 'zip-'));
+    try {
+      writeFileSync(join(dir, 'x.zip'), zip);
+      listing = execFileSync('unzip', ['-t', join(dir, 'x.zip')], { encoding: 'utf8' });
+    } catch (e) {
+      if ((e as NodeJS.ErrnoException).code !== 'ENOENT') throw e;
+    } finally {
+      rmSync(dir, { recursive: true, force: true });
+    }
+    if (listing) expect(listing).toMatch(/No errors detected/);
+  });
+});
