@@ -37,10 +37,22 @@ export class CanvasRecorder {
     this.recorder.start(250);
   }
 
+  /** Frames copied so far, and the longest wait between two of them (ms): a busy page draws few. */
+  frames = 0;
+  maxGapMs = 0;
+  private lastCopy = performance.now();
+
   /** Copy the frame just drawn (call right after rendering, in the same task). */
   copyFrame(): void {
     this.ctx.drawImage(this.source, 0, 0, this.copy.width, this.copy.height);
+    const now = performance.now();
+    this.maxGapMs = Math.max(this.maxGapMs, now - this.lastCopy);
+    this.lastCopy = now;
+    this.frames++;
   }
+
+  /** Milliseconds since recording started. */
+  get elapsedMs(): number { return performance.now() - this.t0; }
 
   /** Stop and return the WebM and how long it recorded. */
   async stop(): Promise<{ blob: Blob; ms: number }> {

@@ -81,7 +81,7 @@ export class MotionRenderer {
   /** How frameCamera() looks at the figures. */
   private preset: ViewPreset = 'three-quarter';
   /** Follow: the camera moves with the figures' centre (long sequences walk out of a fixed view). */
-  private follow = false;
+  private follow = true;
   private followCentre = new THREE.Vector3();
   /** The largest one-frame extent around the figures' centre, over the whole motion. */
   private localBox = new THREE.Box3();
@@ -231,6 +231,7 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
   /** Pose all figures at a fractional frame (linear interpolation between neighbouring frames). */
   setFrame(position: number): void {
     this.framePosition = position;
+    if (this.labels.length) this.needsLabelUpdate = true;
     const m = this.motion;
     const sk = this.skeleton;
     if (!m || !sk) return;
@@ -644,10 +645,12 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     if (!m || !this.labels.length) return;
     const w = this.canvas.clientWidth, h = this.canvas.clientHeight;
     const top = this.boundsCenter.y + this.boundsRadius * 0.5;
-    const [ax, az] = this.layout.axis;
+    const J = m.numJoints;
     this.labels.forEach((el, b) => {
-      const offset = (b - (m.batch - 1) / 2) * this.layout.spacing;   // where computeLayout put sample b
-      this.v0.set(offset * ax, Math.max(top, 2.0), offset * az).project(this.camera);
+      // above where sample b is now (its persons' mean root as drawn)
+      let x = 0, z = 0;
+      for (let p = 0; p < m.persons; p++) { const o = (b * m.persons + p) * J * 3; x += this.pose[o]; z += this.pose[o + 2]; }
+      this.v0.set(x / m.persons, Math.max(top, 2.0), z / m.persons).project(this.camera);
       const visible = this.v0.z < 1;
       el.style.display = visible ? '' : 'none';
       el.style.transform = `translate(-50%, -100%) translate(${((this.v0.x + 1) / 2) * w}px, ${((1 - this.v0.y) / 2) * h}px)`;

@@ -235,6 +235,7 @@ function startRenderLoop() {
     if (last) r.render();
     else r.renderIfChanged();
     recording?.copyFrame();
+    recordingDone?.();
     if (last && firstMotionAt === null) {
       firstMotionAt = performance.now();
       performance.mark('actformer:first-motion');
@@ -372,11 +373,6 @@ function showResult(r: ShownResult, previous: ShownResult | null) {
     labels: batch > 1 ? r.motion.seeds.map((s) => `seed ${s}`) : [],
     frame: relaid,
   });
-  // a whole sequence that travels far is followed, unless the user chose otherwise
-  if (renderer && frameWhole && !followChosen && renderer.travel > 3 && !renderer.following) {
-    ui.follow.checked = true;
-    renderer.setFollow(true);
-  }
   renderer?.setHighlight(batch > 1 ? selectedSample : -1);
   renderer?.setFrame(player.position);
   writeUrl();
@@ -387,8 +383,6 @@ function showResult(r: ShownResult, previous: ShownResult | null) {
 }
 
 let framedSequence: string | null = null;
-/** Whether the user set Follow themselves (then sequences do not switch it on). */
-let followChosen = false;
 /** When each part of a sequence reached the view (the bench reads it through the hook). */
 let sequenceShownAt: number[] = [];
 
@@ -689,15 +683,19 @@ async function recordVideo(base: string) {
     renderer.setFrame(player.position);
     syncPlaybar();
     const seconds = player.frames / player.fps / player.speed;
-    recording = new CanvasRecorder(ui.canvas, 30);
-    await new Promise((r) => setTimeout(r, seconds * 1000));
-    const { blob, ms } = await recording.stop();
-    log('record', `${base}.webm: ${Math.round(ms)} ms recorded for a ${seconds.toFixed(2)} s clip, ${blob.size} bytes`);
+    const rec = new CanvasRecorder(ui.canvas, 30);
+    recording = rec;
+    // stop on the first drawn frame past the clip's duration (a timer alone overshoots on a busy page)
+    await new Promise<void>((done) => { recordingDone = () => { if (rec.elapsedMs >= seconds * 1000) done(); }; });
+    const { blob, ms } = await rec.stop();
+    if (!blob.size) throw new Error('the browser delivered no video data (the page may have been too busy to draw)');
+    log('record', `${base}.webm: ${Math.round(ms)} ms recorded for a ${seconds.toFixed(2)} s clip, ${blob.size} bytes, ${rec.frames} frames drawn, longest gap ${Math.round(rec.maxGapMs)} ms`);
     downloadBlob(blob, `${base}.webm`, 'video/webm');
   } catch (e) {
     notify(`Recording failed: ${errorText(e)}`, 'error');
   } finally {
     recording = null;
+    recordingDone = null;
     button.textContent = 'Video';
     updateDownloads();
   }
@@ -755,6 +753,8 @@ async function recordGif(base: string) {
 
 /** The recording in progress: the render loop copies each drawn frame into it. */
 let recording: CanvasRecorder | null = null;
+/** Called by the render loop after each recorded frame: resolves the recording once it is long enough. */
+let recordingDone: (() => void) | null = null;
 
 // ---- Playback UI -----------------------------------------------------------------------------
 function syncPlaybar() {
@@ -882,7 +882,7 @@ function bindUi() {
   ui.loop.addEventListener('change', () => { player.loop = ui.loop.checked; });
   ui.speed.addEventListener('change', () => { player.speed = Number(ui.speed.value); });
   ui.viewPreset.addEventListener('change', () => renderer?.setView(ui.viewPreset.value as ViewPreset));
-  ui.follow.addEventListener('change', () => { followChosen = true; renderer?.setFollow(ui.follow.checked); });
+  ui.follow.addEventListener('change', () => renderer?.setFollow(ui.follow.checked));
 
   window.addEventListener('keydown', (e) => {
     if (e.ctrlKey || e.metaKey || e.altKey) return;
@@ -928,7 +928,6 @@ function bindUi() {
       case 'c':
       case 'C':
         ui.follow.checked = !ui.follow.checked;
-        followChosen = true;
         renderer?.setFollow(ui.follow.checked);
         break;
       case 'l':
@@ -1054,6 +1053,7 @@ async function start() {
   // held the WebGPU probe's answer, and with it the runtime download, behind them (~300 ms).
   await Promise.race([runtimeFetching, new Promise((r) => setTimeout(r, 1000))]);
   initRenderer();
+  renderer?.setFollow(ui.follow.checked);
   log('renderer', 'ready');
   void renderer?.prepare().catch(() => undefined).finally(() => {
     log('renderer', 'shaders compiled');

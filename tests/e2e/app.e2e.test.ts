@@ -241,8 +241,60 @@ describe(`app on WASM (model ${MODEL})`, () => {
       assert.ok(decoded.width > 100 && decoded.height > 100, `decoded video ${JSON.stringify(decoded)} for a view of ${JSON.stringify(canvasBox)}`);
       const rec = await page.evaluate(() => window.__actformer!.events.find((e) => e.kind === 'record')?.text ?? '');
       const recordedMs = Number(/: (\d+) ms recorded/.exec(rec)?.[1]);
+      const gapMs = Number(/longest gap (\d+) ms/.exec(rec)?.[1]);
       const clipMs = (META.frames / META.fps) * 1000;
-      assert.ok(Math.abs(recordedMs - clipMs) < 400, `recorded ${recordedMs} ms for a ${clipMs} ms clip (${rec})`);
+      // it stops on the first frame drawn past the clip's end: late by at most one frame's wait
+      assert.ok(recordedMs >= clipMs && recordedMs - clipMs <= gapMs + 100, `recorded ${recordedMs} ms for a ${clipMs} ms clip (${rec})`);
+    } finally {
+      await context.close();
+    }
+  });
+
+  it('records a GIF of the whole clip, exports every variation as one ZIP, and Mixamo-named rigs', async () => {
+    const { page, context, logs } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=11&n=3&backend=wasm` });
+    try {
+      const r = await last(page);
+      assert.equal(r.dims[0], 3);
+      const grab = async (selector: string) => {
+        const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 120_000 }), page.click(selector)]);
+        const path = resolve(OUT, `download-${dl.suggestedFilename()}`);
+        await dl.saveAs(path);
+        return { name: dl.suggestedFilename(), bytes: readFileSync(path) };
+      };
+      const gif = await grab('[data-download="gif"]');
+      assert.equal(gif.bytes.subarray(0, 6).toString('latin1'), 'GIF89a');
+      // the browser decodes it: every other frame of the clip, at most 480 px wide
+      const decoded = await page.evaluate(async (b64) => {
+        const data = Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
+        const dec = new ImageDecoder({ data, type: 'image/gif' });
+        await dec.tracks.ready;
+        const first = await dec.decode({ frameIndex: 0 });
+        return { frames: dec.tracks.selectedTrack!.frameCount, width: first.image.displayWidth, height: first.image.displayHeight };
+      }, gif.bytes.toString('base64'));
+      assert.equal(decoded.frames, Math.ceil(META.frames / 2));
+      assert.ok(decoded.width <= 480 && decoded.width > 100 && decoded.height > 50, JSON.stringify(decoded));
+      // one ZIP: for each seed its JSON, NPY, GLB and a BVH per person
+      const { unzipStore } = await import('../../src/zip');
+      const zip = await grab('#downloads-all [data-download="zip"]');
+      assert.match(zip.name, /_seeds11-13\.zip$/);
+      const files = unzipStore(new Uint8Array(zip.bytes));
+      assert.equal(files.length, 3 * (3 + META.persons));
+      for (const [b, seed] of [11, 12, 13].entries()) {
+        const json = files.find((f) => f.name.endsWith(`_seed${seed}.json`));
+        assert.ok(json, `${seed}.json in ${files.map((f) => f.name)}`);
+        const doc = JSON.parse(new TextDecoder().decode(json.data));
+        assert.equal(doc.seed, seed);
+        const n = META.persons * META.frames * 25 * 3;
+        assert.ok(maxAbsDiff(doc.joints.flat(3), r.joints.slice(b * n, (b + 1) * n)) <= 1e-6);
+        assert.ok(files.some((f) => f.name.endsWith(`_seed${seed}.glb`) && new TextDecoder().decode(f.data.subarray(0, 4)) === 'glTF'));
+      }
+      // Mixamo bone names for retargeting
+      await page.check('#rig-names');
+      const bvh = await grab('[data-download="bvh"][data-person="0"]');
+      assert.match(bvh.name, /_mixamo\.bvh$/);
+      assert.ok(bvh.bytes.toString('utf8').startsWith('HIERARCHY\nROOT Hips\n'));
+      assert.match(bvh.bytes.toString('utf8'), /JOINT LeftShoulder\n\s*\{\n\s*OFFSET [^\n]+\n\s*CHANNELS 3 Zrotation Xrotation Yrotation\n\s*JOINT LeftArm/);
+      assert.deepEqual(consoleErrors(logs), []);
     } finally {
       await context.close();
     }
@@ -507,13 +559,11 @@ describe(`sequences (model ${SEQ_MODEL})`, () => {
       });
       const start = await camera();
       if (start.travel > 3) assert.equal(start.follow, true, 'a sequence that travels more than 3 m is followed');
-      await page.check('#follow');
+      assert.equal(await page.isChecked('#follow'), true, 'the camera follows by default');
       // the camera's target moves with the figures: at the last frame it is by their roots
       await page.click('#play');  // pause
       await page.fill('#scrub', String((await last(page)).dims[2] - 1));
       await page.dispatchEvent('#scrub', 'input');
-      await page.waitForTimeout(300);
-      const end = await camera();
       const r = await last(page);
       const P = r.dims[1], T = r.dims[2];
       // the view draws a motion about its mean root (over all frames): the last frame's roots from there
@@ -524,6 +574,12 @@ describe(`sequences (model ${SEQ_MODEL})`, () => {
         for (let t = 0; t < T; t++) { mx += r.joints[((p * T + t) * 25) * 3] / (P * T); mz += r.joints[((p * T + t) * 25) * 3 + 2] / (P * T); }
       }
       rx -= mx; rz -= mz;
+      // (the view follows on its next frames: a loaded machine draws a few a second)
+      await page.waitForFunction(([x, z]) => {
+        const t = window.__actformer!.renderer()!.controls.target;
+        return Math.hypot(t.x - x, t.z - z) < 0.6;
+      }, [rx, rz], { timeout: 15_000 }).catch(() => undefined);
+      const end = await camera();
       assert.ok(Math.hypot(end.target[0] - rx, end.target[2] - rz) < 0.6, `target ${end.target} vs figures at ${[rx, rz]}`);
       for (const [preset, check] of [
         ['top', (c: typeof end) => c.cam[1] - c.target[1] > 3 * Math.hypot(c.cam[0] - c.target[0], c.cam[2] - c.target[2])],
