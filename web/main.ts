@@ -15,7 +15,7 @@ import {
 } from '../src/model';
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
-import { CanvasRecorder, webmType } from '../src/recorder';
+import { canEncodeFrames, CanvasRecorder, encodeWebM, webmType } from '../src/recorder';
 import { zipStore, type ZipEntry } from '../src/zip';
 import { MotionRenderer, VIEW_PRESETS, webglAvailable, WebGLUnavailableError, type ViewPreset } from '../src/renderer';
 import {
@@ -226,6 +226,7 @@ function startRenderLoop() {
   r.renderer.setAnimationLoop((now: number) => {
     const dt = (now - prev) / 1000;
     prev = now;
+    if (encodingVideo) return;  // the encoder draws the frames itself; the live view would starve it
     const last = app.last;
     if (last) {
       const before = player.frame;
@@ -671,29 +672,56 @@ async function download(kind: string, person = 0) {
   }
 }
 
-/** Play the clip from its first frame and record the view for its duration (one pass, no loop). */
+/**
+ * Download the view as a WebM video of the whole clip (or sequence): frame by frame with WebCodecs
+ * where the browser has it (every frame, exact duration, however slowly the page draws), else a
+ * real-time MediaRecorder capture of one pass from the first frame.
+ */
 async function recordVideo(base: string) {
   if (!renderer) { notify('There is no 3D view to record (WebGL is unavailable).', 'error'); return; }
+  const r = renderer;
   const button = ui.downloads.querySelector<HTMLButtonElement>('[data-download="webm"]')!;
   button.disabled = true;
   button.textContent = 'Recording…';
+  const fps = player.fps * player.speed;
+  const seconds = player.frames / fps;
+  const wasPlaying = player.playing, position = player.position;
+  const frameByFrame = canEncodeFrames();
   try {
+    if (frameByFrame) {
+      player.playing = false;
+      encodingVideo = true;
+      const t0 = performance.now();
+      const { blob, codec } = await encodeWebM({
+        width: ui.canvas.width, height: ui.canvas.height, fps, frames: player.frames,
+        draw: (i) => { r.setFrame(i); r.render(); return ui.canvas; },
+        onProgress: (done, total) => { button.textContent = `Video ${Math.round((100 * done) / total)}%`; },
+      });
+      log('record', `${base}.webm: ${player.frames} frames encoded (${codec}) for a ${seconds.toFixed(2)} s clip, ${blob.size} bytes in ${Math.round(performance.now() - t0)} ms`);
+      downloadBlob(blob, `${base}.webm`, 'video/webm');
+      return;
+    }
     player.seek(0);
     player.playing = true;
-    renderer.setFrame(player.position);
+    r.setFrame(player.position);
     syncPlaybar();
-    const seconds = player.frames / player.fps / player.speed;
-    const rec = new CanvasRecorder(ui.canvas, 30);
+    const rec = new CanvasRecorder(ui.canvas);
     recording = rec;
     // stop on the first drawn frame past the clip's duration (a timer alone overshoots on a busy page)
     await new Promise<void>((done) => { recordingDone = () => { if (rec.elapsedMs >= seconds * 1000) done(); }; });
     const { blob, ms } = await rec.stop();
-    if (!blob.size) throw new Error('the browser delivered no video data (the page may have been too busy to draw)');
+    if (!blob.size) throw new Error(`the browser delivered no video data (${rec.frames} frames drawn in ${Math.round(ms)} ms: the page was too busy to draw)`);
     log('record', `${base}.webm: ${Math.round(ms)} ms recorded for a ${seconds.toFixed(2)} s clip, ${blob.size} bytes, ${rec.frames} frames drawn, longest gap ${Math.round(rec.maxGapMs)} ms`);
     downloadBlob(blob, `${base}.webm`, 'video/webm');
   } catch (e) {
     notify(`Recording failed: ${errorText(e)}`, 'error');
   } finally {
+    encodingVideo = false;
+    if (frameByFrame) {  // back where the user was (a real-time capture leaves the clip playing)
+      player.position = position;
+      player.playing = wasPlaying;
+      r.setFrame(position);
+    }
     recording = null;
     recordingDone = null;
     button.textContent = 'Video';
@@ -751,6 +779,8 @@ async function recordGif(base: string) {
   }
 }
 
+/** A video being encoded frame by frame: the render loop stands still meanwhile. */
+let encodingVideo = false;
 /** The recording in progress: the render loop copies each drawn frame into it. */
 let recording: CanvasRecorder | null = null;
 /** Called by the render loop after each recorded frame: resolves the recording once it is long enough. */

@@ -48,6 +48,32 @@ const text = async (page: Page, selector: string) => (await page.textContent(sel
 const attribute = async (page: Page, selector: string, name: string) => (await page.getAttribute(selector, name)) ?? '';
 const appState = (page: Page) => page.evaluate(() => window.__actformer!.state());
 
+/** Presentation times (ms) of the SimpleBlocks of a WebM file, walking its EBML tree (Segment → Cluster). */
+function webmBlockTimes(bytes: Uint8Array): number[] {
+  const vint = (at: number, keepMarker: boolean) => {
+    const len = Math.clz32(bytes[at]) - 23;  // leading zeros of the first byte + 1
+    let v = keepMarker ? bytes[at] : bytes[at] & (0xff >> len);
+    for (let k = 1; k < len; k++) v = v * 256 + bytes[at + k];
+    return { v, len };
+  };
+  const times: number[] = [];
+  const walk = (from: number, to: number, clusterMs: number) => {
+    for (let at = from; at < to;) {
+      const id = vint(at, true), size = vint(at + id.len, false);
+      const body = at + id.len + size.len, end = body + size.v;
+      if (id.v === 0x18538067 || id.v === 0x1f43b675) walk(body, Math.min(end, to), clusterMs);  // Segment, Cluster
+      else if (id.v === 0xe7) clusterMs = Number([...bytes.subarray(body, end)].reduce((a, b) => a * 256 + b, 0));  // Timecode
+      else if (id.v === 0xa3) {  // SimpleBlock: track number, int16 time relative to the cluster, flags
+        const track = vint(body, false);
+        times.push(clusterMs + new DataView(bytes.buffer, bytes.byteOffset + body + track.len, 2).getInt16(0));
+      }
+      at = end;
+    }
+  };
+  walk(0, bytes.length, 0);
+  return times;
+}
+
 function maxAbsDiff(a: ArrayLike<number>, b: ArrayLike<number>) {
   assert.equal(a.length, b.length);
   let m = 0;
@@ -206,8 +232,8 @@ describe(`app on WASM (model ${MODEL})`, () => {
     const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=11&backend=wasm` });
     try {
       const r = await last(page);
-      const grab = async (selector: string) => {
-        const [dl] = await Promise.all([page.waitForEvent('download'), page.click(selector)]);
+      const grab = async (selector: string, timeout = 30_000) => {
+        const [dl] = await Promise.all([page.waitForEvent('download', { timeout }), page.click(selector)]);
         const path = resolve(OUT, `download-${dl.suggestedFilename()}`);
         await dl.saveAs(path);
         return { name: dl.suggestedFilename(), bytes: readFileSync(path) };
@@ -224,27 +250,30 @@ describe(`app on WASM (model ${MODEL})`, () => {
       const bvh = await grab('[data-download="bvh"][data-person="0"]');
       assert.ok(bvh.bytes.toString('utf8').startsWith('HIERARCHY\nROOT '));
       assert.equal(await page.locator('[data-download="bvh"]').count(), META.persons);
-      // a video of the view: WebM (EBML magic), recorded for the clip's duration from its first frame
-      const video = await grab('[data-download="webm"]');
+      // a video of the view: WebM (EBML magic), every frame of the clip encoded one by one
+      const video = await grab('[data-download="webm"]', 180_000);  // software GL on a busy CPU: seconds per frame
       assert.match(video.name, /\.webm$/);
       assert.equal(video.bytes.subarray(0, 4).toString('hex'), '1a45dfa3');
-      // the browser itself decodes it: a picture of the view's size
+      // the browser itself decodes it: a picture of the view's size, the clip's duration
       const decoded = await page.evaluate(async (b64) => {
         const blob = await (await fetch(`data:video/webm;base64,${b64}`)).blob();
         const v = document.createElement('video');
         v.muted = true;
         v.src = URL.createObjectURL(blob);
         await new Promise((ok, fail) => { v.onloadeddata = ok; v.onerror = () => fail(new Error('video does not decode')); });
-        return { width: v.videoWidth, height: v.videoHeight };
+        return { width: v.videoWidth, height: v.videoHeight, duration: v.duration };
       }, video.bytes.toString('base64'));
       const canvasBox = await page.locator('#view').boundingBox();
       assert.ok(decoded.width > 100 && decoded.height > 100, `decoded video ${JSON.stringify(decoded)} for a view of ${JSON.stringify(canvasBox)}`);
+      const clipS = META.frames / META.fps;
+      assert.ok(Math.abs(decoded.duration - clipS) <= 1.5 / META.fps, `video lasts ${decoded.duration} s for a ${clipS} s clip`);
       const rec = await page.evaluate(() => window.__actformer!.events.find((e) => e.kind === 'record')?.text ?? '');
-      const recordedMs = Number(/: (\d+) ms recorded/.exec(rec)?.[1]);
-      const gapMs = Number(/longest gap (\d+) ms/.exec(rec)?.[1]);
-      const clipMs = (META.frames / META.fps) * 1000;
-      // it stops on the first frame drawn past the clip's end: late by at most one frame's wait
-      assert.ok(recordedMs >= clipMs && recordedMs - clipMs <= gapMs + 100, `recorded ${recordedMs} ms for a ${clipMs} ms clip (${rec})`);
+      assert.match(rec, new RegExp(`: ${META.frames} frames encoded \\(V_VP[89]\\)`), rec);
+      // one block per frame, one frame period apart
+      const times = webmBlockTimes(video.bytes);
+      assert.equal(times.length, META.frames, `${times.length} video frames in the file for ${META.frames}`);
+      const periodMs = 1000 / META.fps;
+      assert.ok(times.every((t, i) => Math.abs(t - i * periodMs) <= 1), `frame times ${times.slice(0, 5).join(', ')} …`);
     } finally {
       await context.close();
     }
