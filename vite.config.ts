@@ -27,12 +27,41 @@ function previewBinariesAsIs(): Plugin {
   };
 }
 
+/**
+ * Preload what the first motion waits for, from the page's <head>: the WASM runtime (15 MB, its
+ * compile is the longest step before the first motion), its JS glue and the model manifest. Without
+ * this the .wasm request left only after the main script had run and imported the runtime
+ * (~0.4-0.7 s after navigation on this machine); 7 interleaved cold loads, first motion median
+ * 2.91 s -> 2.65 s (starting the runtime's initialisation later as well measured worse). Automatic mode starts on WASM, so this is the
+ * build the page uses first (an explicit ?backend=webgpu fetches the WebGPU build instead).
+ */
+function preloadRuntime(): Plugin {
+  return {
+    name: 'actformer:preload-runtime',
+    apply: 'build',
+    transformIndexHtml: {
+      order: 'post',
+      handler(_html, ctx) {
+        const files = Object.keys(ctx.bundle ?? {});
+        const wasm = files.find((f) => /ort-wasm-simd-threaded-[\w-]+\.wasm$/.test(f) && !f.includes('jsep'));
+        const glue = files.find((f) => /ort\.wasm\.bundle\.min-[\w-]+\.js$/.test(f));
+        if (!wasm || !glue) throw new Error(`preload-runtime: the WASM runtime is not in the bundle (${files.join(', ')})`);
+        return [
+          { tag: 'link', attrs: { rel: 'preload', href: `./${wasm}`, as: 'fetch', type: 'application/wasm', crossorigin: 'anonymous' }, injectTo: 'head-prepend' },
+          { tag: 'link', attrs: { rel: 'modulepreload', href: `./${glue}` }, injectTo: 'head-prepend' },
+          { tag: 'link', attrs: { rel: 'preload', href: './models/manifest.json', as: 'fetch', crossorigin: 'anonymous' }, injectTo: 'head-prepend' },
+        ];
+      },
+    },
+  };
+}
+
 // Static site, relative base: works from any sub-path (GitHub Pages project sites, file servers).
 // ACTFORMER_PUBLIC_DIR lets development point at another folder of models (default public/).
 export default defineConfig({
   base: './',
   publicDir: process.env.ACTFORMER_PUBLIC_DIR || 'public',
-  plugins: [previewBinariesAsIs()],
+  plugins: [previewBinariesAsIs(), preloadRuntime()],
   // onnxruntime-web finds its .wasm via import.meta.url; pre-bundling would break that in dev.
   optimizeDeps: { exclude: ['onnxruntime-web'] },
   build: {

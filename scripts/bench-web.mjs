@@ -222,7 +222,7 @@ async function browserBench(flops) {
         await browser.close();
       }
       const firstMs = median(loads.map((l) => l.first));
-      console.log(`page load → first motion drawn, ${label}: median ${firstMs.toFixed(0)} ms over ${LOADS} cold loads [${loads.map((l) => l.first.toFixed(0)).join(', ')}] (${loads[0]?.backend}; target < 2000 ms)`);
+      console.log(`page load → first motion drawn, ${label}: median ${firstMs.toFixed(0)} ms over ${LOADS} cold loads [${loads.map((l) => l.first.toFixed(0)).join(', ')}] (${loads[0]?.backend}; target ≤ 1500 ms)`);
     }
 
     const gpu = await launchBrowser({ webgpu: true });
