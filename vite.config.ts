@@ -32,8 +32,9 @@ function previewBinariesAsIs(): Plugin {
  * compile is the longest step before the first motion), its JS glue and the model manifest. Without
  * this the .wasm request left only after the main script had run and imported the runtime
  * (~0.4-0.7 s after navigation on this machine); 7 interleaved cold loads, first motion median
- * 2.91 s -> 2.65 s (starting the runtime's initialisation later as well measured worse). Automatic mode starts on WASM, so this is the
- * build the page uses first (an explicit ?backend=webgpu fetches the WebGPU build instead).
+ * 2.91 s -> 2.65 s (starting the runtime's initialisation later as well measured worse).
+ * Automatic mode starts on WASM, so this is the build the page uses first (an explicit
+ * ?backend=webgpu fetches the WebGPU build instead).
  */
 function preloadRuntime(): Plugin {
   return {

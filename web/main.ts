@@ -226,7 +226,7 @@ function startRenderLoop() {
   r.renderer.setAnimationLoop((now: number) => {
     const dt = (now - prev) / 1000;
     prev = now;
-    if (encodingVideo) return;  // the encoder draws the frames itself; the live view would starve it
+    if (drawingFrameByFrame) return;  // a recording draws the frames itself; the live view would starve its encoder
     const last = app.last;
     if (last) {
       const before = player.frame;
@@ -685,18 +685,14 @@ async function recordVideo(base: string) {
   button.textContent = 'Recording…';
   const fps = player.fps * player.speed;
   const seconds = player.frames / fps;
-  const wasPlaying = player.playing, position = player.position;
-  const frameByFrame = canEncodeFrames();
   try {
-    if (frameByFrame) {
-      player.playing = false;
-      encodingVideo = true;
+    if (canEncodeFrames()) {
       const t0 = performance.now();
-      const { blob, codec } = await encodeWebM({
+      const { blob, codec } = await frameByFrame(r, () => encodeWebM({
         width: ui.canvas.width, height: ui.canvas.height, fps, frames: player.frames,
         draw: (i) => { r.setFrame(i); r.render(); return ui.canvas; },
         onProgress: (done, total) => { button.textContent = `Video ${Math.round((100 * done) / total)}%`; },
-      });
+      }));
       log('record', `${base}.webm: ${player.frames} frames encoded (${codec}) for a ${seconds.toFixed(2)} s clip, ${blob.size} bytes in ${Math.round(performance.now() - t0)} ms`);
       downloadBlob(blob, `${base}.webm`, 'video/webm');
       return;
@@ -716,12 +712,6 @@ async function recordVideo(base: string) {
   } catch (e) {
     notify(`Recording failed: ${errorText(e)}`, 'error');
   } finally {
-    encodingVideo = false;
-    if (frameByFrame) {  // back where the user was (a real-time capture leaves the clip playing)
-      player.position = position;
-      player.playing = wasPlaying;
-      r.setFrame(position);
-    }
     recording = null;
     recordingDone = null;
     button.textContent = 'Video';
@@ -737,8 +727,6 @@ async function recordGif(base: string) {
   const r = renderer;
   const button = ui.downloads.querySelector<HTMLButtonElement>('[data-download="gif"]')!;
   button.disabled = true;
-  const wasPlaying = player.playing, position = player.position;
-  player.playing = false;
   try {
     const { GIFEncoder, quantize, applyPalette } = await import('gifenc');
     const w = Math.min(480, ui.canvas.width), h = Math.round((w * ui.canvas.height) / ui.canvas.width);
@@ -751,19 +739,21 @@ async function recordGif(base: string) {
     const gif = GIFEncoder();
     const t0 = performance.now();
     let frames = 0;
-    for (let t = 0; t < player.frames; t += step) {
-      r.setFrame(t);
-      r.render();
-      ctx.drawImage(ui.canvas, 0, 0, w, h);  // same task as the draw: the buffer is still there
-      const { data } = ctx.getImageData(0, 0, w, h);
-      const palette = quantize(data, 256, { format: 'rgb444' });
-      gif.writeFrame(applyPalette(data, palette, 'rgb444'), w, h, { palette, delay });
-      frames++;
-      if (frames % 8 === 0) {
-        button.textContent = `GIF ${Math.round((100 * t) / player.frames)}%`;
-        await new Promise((ok) => setTimeout(ok, 0));
+    await frameByFrame(r, async () => {
+      for (let t = 0; t < player.frames; t += step) {
+        r.setFrame(t);
+        r.render();
+        ctx.drawImage(ui.canvas, 0, 0, w, h);  // same task as the draw: the buffer is still there
+        const { data } = ctx.getImageData(0, 0, w, h);
+        const palette = quantize(data, 256, { format: 'rgb444' });
+        gif.writeFrame(applyPalette(data, palette, 'rgb444'), w, h, { palette, delay });
+        frames++;
+        if (frames % 8 === 0) {
+          button.textContent = `GIF ${Math.round((100 * t) / player.frames)}%`;
+          await new Promise((ok) => setTimeout(ok, 0));
+        }
       }
-    }
+    });
     gif.finish();
     const bytes = gif.bytes();
     log('record', `${base}.gif: ${frames} frames, ${w}×${h}, ${delay} ms each, ${bytes.length} bytes in ${Math.round(performance.now() - t0)} ms`);
@@ -771,16 +761,32 @@ async function recordGif(base: string) {
   } catch (e) {
     notify(`GIF recording failed: ${errorText(e)}`, 'error');
   } finally {
-    player.position = position;
-    player.playing = wasPlaying;
-    r.setFrame(position);
     button.textContent = 'GIF';
     updateDownloads();
   }
 }
 
-/** A video being encoded frame by frame: the render loop stands still meanwhile. */
-let encodingVideo = false;
+/** A recording is drawing the clip frame by frame: the live render loop stands still meanwhile. */
+let drawingFrameByFrame = false;
+
+/**
+ * Give the view to a recording that draws the clip frame by frame (GIF, WebCodecs video): playback
+ * paused and the live render loop standing still while it runs, then the user's frame and play
+ * state back as they were.
+ */
+async function frameByFrame<T>(r: MotionRenderer, record: () => Promise<T>): Promise<T> {
+  const wasPlaying = player.playing, position = player.position;
+  player.playing = false;
+  drawingFrameByFrame = true;
+  try {
+    return await record();
+  } finally {
+    drawingFrameByFrame = false;
+    player.position = position;
+    player.playing = wasPlaying;
+    r.setFrame(position);
+  }
+}
 /** The recording in progress: the render loop copies each drawn frame into it. */
 let recording: CanvasRecorder | null = null;
 /** Called by the render loop after each recorded frame: resolves the recording once it is long enough. */
