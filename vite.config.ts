@@ -1,4 +1,4 @@
-import { createReadStream, existsSync, statSync } from 'node:fs';
+import { createReadStream, existsSync, readFileSync, statSync } from 'node:fs';
 import { resolve, sep } from 'node:path';
 import { defineConfig, type Plugin } from 'vite';
 
@@ -28,29 +28,39 @@ function previewBinariesAsIs(): Plugin {
 }
 
 /**
- * Preload what the first motion waits for, from the page's <head>: the WASM runtime (15 MB, its
- * compile is the longest step before the first motion), its JS glue and the model manifest. Without
- * this the .wasm request left only after the main script had run and imported the runtime
- * (~0.4-0.7 s after navigation on this machine); 7 interleaved cold loads, first motion median
- * 2.91 s -> 2.65 s (starting the runtime's initialisation later as well measured worse).
- * Automatic mode starts on WASM, so this is the build the page uses first (an explicit
- * ?backend=webgpu fetches the WebGPU build instead).
+ * Preload what the first motion waits for, from the page's <head>: the model manifest and every
+ * listed model's metadata (small JSON files the catalogue reads before anything else). The
+ * onnxruntime WASM (11 MB) is no longer among them: automatic mode draws the first motion with
+ * the JavaScript runtime (src/onnx-js.ts) and fetches onnxruntime after it.
  */
-function preloadRuntime(): Plugin {
+function preloadFirstMotion(): Plugin {
   return {
-    name: 'actformer:preload-runtime',
+    name: 'actformer:preload-first-motion',
     apply: 'build',
     transformIndexHtml: {
       order: 'post',
       handler(_html, ctx) {
-        const files = Object.keys(ctx.bundle ?? {});
-        const wasm = files.find((f) => /ort-wasm-simd-threaded-[\w-]+\.wasm$/.test(f) && !f.includes('jsep'));
-        const glue = files.find((f) => /ort\.wasm\.bundle\.min-[\w-]+\.js$/.test(f));
-        if (!wasm || !glue) throw new Error(`preload-runtime: the WASM runtime is not in the bundle (${files.join(', ')})`);
+        const publicDir = ctx.server?.config.publicDir ?? resolve(process.env.ACTFORMER_PUBLIC_DIR || 'public');
+        const manifest = resolve(publicDir, 'models/manifest.json');
+        const ids: string[] = existsSync(manifest) ? (JSON.parse(readFileSync(manifest, 'utf8')).models ?? []) : [];
+        const link = (href: string) => ({ tag: 'link', attrs: { rel: 'preload', href, as: 'fetch', crossorigin: 'anonymous' }, injectTo: 'head-prepend' as const });
+        // The model file itself: which one depends on ?model= and ?fp16=, so a few lines in the head
+        // pick it (the default is the manifest's first) and start its download while the page's
+        // script is still arriving; the page's own fetch of it is then served from that preload.
+        const files: Record<string, [string, string]> = {};
+        for (const id of ids) {
+          const metaPath = resolve(publicDir, 'models', `${id}.json`);
+          if (!existsSync(metaPath)) continue;
+          const meta = JSON.parse(readFileSync(metaPath, 'utf8'));
+          files[id] = [meta.onnx_fp16?.file ?? meta.onnx.file, meta.onnx.file];
+        }
+        const pick = `(function(){var f=${JSON.stringify(files)},q=new URLSearchParams(location.search),m=f[q.get('model')]||f[${JSON.stringify(ids[0] ?? '')}];`
+          + `if(!m||q.get('backend')==='webgpu')return;var l=document.createElement('link');l.rel='preload';l.as='fetch';l.crossOrigin='anonymous';`
+          + `l.href='./models/'+encodeURIComponent(q.get('fp16')==='0'?m[1]:m[0]);document.head.appendChild(l)})()`;
         return [
-          { tag: 'link', attrs: { rel: 'preload', href: `./${wasm}`, as: 'fetch', type: 'application/wasm', crossorigin: 'anonymous' }, injectTo: 'head-prepend' },
-          { tag: 'link', attrs: { rel: 'modulepreload', href: `./${glue}` }, injectTo: 'head-prepend' },
-          { tag: 'link', attrs: { rel: 'preload', href: './models/manifest.json', as: 'fetch', crossorigin: 'anonymous' }, injectTo: 'head-prepend' },
+          link('./models/manifest.json'),
+          ...ids.map((id) => link(`./models/${encodeURIComponent(id)}.json`)),
+          { tag: 'script', children: pick, injectTo: 'head-prepend' as const },
         ];
       },
     },
@@ -62,7 +72,7 @@ function preloadRuntime(): Plugin {
 export default defineConfig({
   base: './',
   publicDir: process.env.ACTFORMER_PUBLIC_DIR || 'public',
-  plugins: [previewBinariesAsIs(), preloadRuntime()],
+  plugins: [previewBinariesAsIs(), preloadFirstMotion()],
   // onnxruntime-web finds its .wasm via import.meta.url; pre-bundling would break that in dev.
   optimizeDeps: { exclude: ['onnxruntime-web'] },
   build: {

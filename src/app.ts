@@ -5,8 +5,9 @@
  */
 import type { ExportContext } from './exporters';
 import {
-  errorText, formatBytes, ModelLoadError,
+  BACKEND_AGREEMENT_M, errorText, formatBytes, ModelLoadError,
   type Backend, type BackendChoice, type BackendEvent, type BackendTrial, type GenerateResult, type ModelMeta, type Progress,
+  type RuntimeUpgrade,
 } from './model';
 import {
   composeSequence, DEFAULT_SEQUENCE_OPTIONS, parseSequence, sequenceModel, type ChosenStep, type SequenceOptions,
@@ -28,6 +29,8 @@ export interface LoadedModel {
   generate(classId: number, seed: number, batch?: number): Promise<GenerateResult>;
   setBackend(choice: BackendChoice): Promise<Backend>;
   dispose(): Promise<void>;
+  /** Move from the JavaScript runtime of the first motion to onnxruntime (ActFormerModel has it). */
+  leaveJavaScript?(classId: number, seed: number): Promise<RuntimeUpgrade | null>;
   /** Time WebGPU against WASM and switch when WebGPU is faster and agrees (ActFormerModel has it). */
   measureBackends?(classId: number, seed: number, batch?: number): Promise<BackendTrial>;
   /** The WebGPU device in use, if any (the browser tests destroy it to test the fall-back). */
@@ -39,6 +42,8 @@ export interface LoadRequest {
   meta: ModelMeta;
   backend: BackendChoice;
   allowFp16: boolean;
+  /** Automatic mode: first motion on the JavaScript runtime, onnxruntime after (measure()). */
+  jsFirst: boolean;
   signal: AbortSignal;
   onProgress: (p: Progress) => void;
   onBackendChange: (e: BackendEvent) => void;
@@ -258,6 +263,8 @@ export class AppController {
   private running: Promise<void> | null = null;
   /** The backend measurement of the loaded model, once done or remembered. */
   trial: BackendTrial | null = null;
+  /** How the loaded model moved from the JavaScript runtime to onnxruntime (automatic mode). */
+  upgrade: RuntimeUpgrade | null = null;
   private measuring: Promise<BackendTrial | null> | null = null;
 
   constructor(
@@ -301,11 +308,12 @@ export class AppController {
     // automatic choice: WASM first unless a measurement of this file chose WebGPU before
     const remembered = this.state.backend === 'auto' ? this.memory.get(AppController.memoryKey(meta, fp16)) : null;
     this.trial = remembered;
+    this.upgrade = null;
     this.measuring = null;
     const backend: BackendChoice = remembered?.chosen === 'webgpu' ? 'webgpu' : this.state.backend;
     try {
       const loaded = await this.load({
-        id, meta, backend, allowFp16: fp16, signal: abort.signal,
+        id, meta, backend, allowFp16: fp16, jsFirst: backend === 'auto', signal: abort.signal,
         onProgress: (p) => {
           if (this.loadAbort !== abort) return;
           if (p.phase !== lastPhase) ev.log?.('load-phase', `${id}: ${p.phase}`);
@@ -389,8 +397,25 @@ export class AppController {
    */
   measure(): Promise<BackendTrial | null> {
     const model = this.model;
-    if (!model?.measureBackends || this.state.backend !== 'auto' || this.trial) return Promise.resolve(this.trial);
+    if (!model || this.state.backend !== 'auto') return Promise.resolve(this.trial);
+    if (model.backend !== 'js' && (!model.measureBackends || this.trial)) return Promise.resolve(this.trial);
     this.measuring ??= (async () => {
+      if (model.backend === 'js' && model.leaveJavaScript) {
+        await nextFrames();   // let the first motion reach the screen before onnxruntime loads
+        const up = await model.leaveJavaScript(this.state.action, this.state.seed).catch((e) => {
+          this.events.log?.('runtime', `onnxruntime failed to start: ${errorText(e)}`);
+          return null;
+        });
+        if (this.model !== model) return null;
+        if (up) {
+          this.events.log?.('runtime', `${up.reason} (JavaScript ${up.jsMs.toFixed(1)} ms${up.wasmMs !== undefined ? `, WASM ${up.wasmMs.toFixed(1)} ms, max |Δ| ${up.maxDiffM?.toExponential(1)} m` : ''})`);
+          this.upgrade = up;
+          if (up.wasmMs === undefined) this.events.notice?.(`${up.reason}; motion is computed more slowly.`, 'warn');
+          // the runtimes disagreed: show what the checked runtime computes
+          if (up.maxDiffM !== undefined && !(up.maxDiffM <= BACKEND_AGREEMENT_M)) void this.generate();
+        }
+      }
+      if (!model.measureBackends || this.trial || model.backend === 'js') return this.trial;
       const trial: BackendTrial = await model.measureBackends!(this.state.action, this.state.seed, 1).catch((e) => ({
         adapter: '', kind: 'none' as const, batch: 1, chosen: model.backend, reason: `measurement failed: ${errorText(e)}`,
       }));
@@ -488,4 +513,11 @@ export class AppController {
     else if (e.cause === 'initial' && e.to === 'wasm' && this.state.backend === 'webgpu') this.events.notice?.(`${e.reason}.`, 'warn');
     this.events.backend?.(e);
   }
+}
+
+/** Resolves after two animation frames in a page (the current result drawn), at once elsewhere. */
+function nextFrames(): Promise<void> {
+  const raf = globalThis.requestAnimationFrame;
+  if (typeof raf !== 'function' || typeof document === 'undefined' || document.hidden) return Promise.resolve();
+  return new Promise((r) => raf(() => raf(() => r())));
 }

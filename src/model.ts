@@ -1,7 +1,8 @@
 /**
  * The model runner: fetches `<id>.json` + `<id>.onnx` (with download progress), verifies the ONNX
- * file's size and sha256 against the metadata, opens an onnxruntime-web session on WebGPU when an
- * adapter exists (falling back to WASM), and generates seeded motion, timing each run.
+ * file's size and sha256 against the metadata, opens a session — onnxruntime-web on WASM or
+ * WebGPU, or the small JavaScript interpreter (src/onnx-js.ts) that needs no runtime download —
+ * and generates seeded motion, timing each run.
  *
  * Framework-free; onnxruntime is injected (`getOrt`) so the same code runs in the browser (dynamic
  * import, own chunk) and in Node tests (onnxruntime-web's WASM build).
@@ -11,9 +12,13 @@ import { isUint32, seededNoise, sampleSeed } from './noise';
 import { sha256Hex } from './sha256';
 import { metaErrors } from './schema';
 import { allFinite, skeletonFromMeta, type JointMeta, type Motion, type Skeleton } from './skeleton';
+import { JsSession, type JsSessionLike } from './onnx-js';
 
 export type OrtModule = typeof OrtTypes;
-export type Backend = 'webgpu' | 'wasm';
+/** js: src/onnx-js.ts, the first motion's runtime (no 11 MB WASM to fetch) and the no-WASM fallback. */
+export type Backend = 'webgpu' | 'wasm' | 'js';
+/** The backends onnxruntime provides. */
+export type OrtBackend = Exclude<Backend, 'js'>;
 export type BackendChoice = 'auto' | Backend;
 
 export interface OnnxFileMeta { file: string; bytes: number; sha256: string; max_abs_diff_m?: number }
@@ -87,9 +92,10 @@ export interface BackendEvent {
   reason: string;
   /**
    * initial: chosen at load; requested: setBackend(); fallback: WebGPU failed or its device was
-   * lost; measured: measureBackends() found WebGPU faster and in agreement with WASM.
+   * lost; measured: measureBackends() found WebGPU faster and in agreement with WASM;
+   * upgraded: leaveJavaScript() moved the model from the JavaScript runtime to onnxruntime.
    */
-  cause: 'initial' | 'requested' | 'fallback' | 'measured';
+  cause: 'initial' | 'requested' | 'fallback' | 'measured' | 'upgraded';
 }
 
 export interface LoadOptions {
@@ -105,13 +111,32 @@ export interface LoadOptions {
   signal?: AbortSignal;
   onProgress?: (p: Progress) => void;
   /** Returns onnxruntime for a backend (the browser may load a smaller WASM-only build). */
-  getOrt: (backend: Backend) => Promise<OrtModule>;
+  getOrt: (backend: OrtBackend) => Promise<OrtModule>;
+  /**
+   * In automatic mode, open the model on the JavaScript runtime (no onnxruntime needed, so the
+   * first motion does not wait for its download and compile); leaveJavaScript() moves it on.
+   */
+  jsFirst?: boolean;
+  /** Opens a JavaScript-runtime session (the page runs it in a worker); default: this thread. */
+  createJsSession?: (bytes: Uint8Array) => Promise<JsSessionLike>;
   /** Called when the backend is chosen and whenever it changes (e.g. WebGPU lost → WASM). */
   onBackendChange?: (e: BackendEvent) => void;
   /** WASM threads (default 1; more only helps when the page is cross-origin isolated). */
   numThreads?: number;
   /** Things worth telling people that are not errors (e.g. fp16 file unusable, fp32 used). */
   onNotice?: (text: string) => void;
+}
+
+type Session = OrtTypes.InferenceSession | JsSessionLike;
+
+/** What leaveJavaScript() measured: both runtimes on the same input, and where the model went. */
+export interface RuntimeUpgrade {
+  jsMs: number;
+  wasmMs?: number;
+  /** Largest joint difference between the JavaScript runtime and WASM, metres. */
+  maxDiffM?: number;
+  chosen: Backend;
+  reason: string;
 }
 
 export interface GenerateResult {
@@ -304,8 +329,8 @@ export class ActFormerModel {
   private constructor(
     readonly meta: ModelMeta,
     private bytes: Uint8Array,
-    private ort: OrtModule,
-    private session: OrtTypes.InferenceSession,
+    private ort: OrtModule | null,
+    private session: Session,
     backend: Backend,
     reason: string,
     file: OnnxFileMeta,
@@ -392,6 +417,60 @@ export class ActFormerModel {
   }
 
   /**
+   * On the JavaScript runtime (automatic mode): open onnxruntime's WASM session, run both on the
+   * same input, and move to WASM — the faster here by ~10× — when its joints agree within
+   * BACKEND_AGREEMENT_M; on disagreement WASM (the runtime checked against Python) is used too.
+   * If onnxruntime cannot start (no WebAssembly, blocked download), the model stays on JavaScript.
+   */
+  leaveJavaScript(classId = 0, seed = 1): Promise<RuntimeUpgrade | null> {
+    const job = this.queue.then(() => this.leaveJavaScriptNow(classId, seed));
+    this.queue = job.catch(() => undefined);
+    return job;
+  }
+
+  private async leaveJavaScriptNow(classId: number, seed: number): Promise<RuntimeUpgrade | null> {
+    if (this.backend !== 'js' || this.disposed) return null;
+    const noise = seededNoise(seed, 1, this.meta.latent_size, this.meta.frames);
+    const js = await runOnce(null, this.session, this.meta, classId, noise, 1);
+    let ort: OrtModule, session: OrtTypes.InferenceSession;
+    try {
+      ort = await this.opts.getOrt('wasm');
+      configureOrt(ort, this.opts);
+      session = await ort.InferenceSession.create(this.bytes, sessionOptions('wasm'));
+    } catch (e) {
+      const reason = `onnxruntime could not start (${errorText(e)}): staying on the JavaScript runtime`;
+      this.backendReason = reason;
+      return { jsMs: js.runMs, chosen: 'js', reason };
+    }
+    if (this.disposed) { await session.release().catch(() => undefined); return null; }
+    const runs: number[] = [];
+    let wasm = js;
+    for (let i = 0; i < 3; i++) {   // the first run warms up and is not counted
+      wasm = await runOnce(ort, session, this.meta, classId, noise, 1);
+      if (i > 0) runs.push(wasm.runMs);
+    }
+    const wasmMs = Math.min(...runs);
+    let maxDiffM = 0;
+    for (let i = 0; i < js.joints.length; i++) maxDiffM = Math.max(maxDiffM, Math.abs(js.joints[i] - wasm.joints[i]));
+    if (!allFinite(js.joints)) maxDiffM = Number.POSITIVE_INFINITY;
+    const agree = maxDiffM <= BACKEND_AGREEMENT_M;
+    if (agree && js.runMs < wasmMs) {
+      await session.release().catch(() => undefined);
+      const reason = `the JavaScript runtime measured faster than WASM (${js.runMs.toFixed(1)} vs ${wasmMs.toFixed(1)} ms)`;
+      this.backendReason = reason;
+      return { jsMs: js.runMs, wasmMs, maxDiffM, chosen: 'js', reason };
+    }
+    const reason = agree
+      ? `WASM: faster than the JavaScript runtime that drew the first motion (${wasmMs.toFixed(1)} vs ${js.runMs.toFixed(1)} ms), same joints`
+      : `WASM: the JavaScript runtime disagreed with it by ${maxDiffM.toExponential(1)} m`;
+    const from = this.backend;
+    await this.session.release().catch(() => undefined);
+    Object.assign(this, { ort, session, backend: 'wasm' as Backend, backendReason: reason, deviceLost: null });
+    this.opts.onBackendChange?.({ from, to: 'wasm', reason, cause: 'upgraded' });
+    return { jsMs: js.runMs, wasmMs, maxDiffM, chosen: 'wasm', reason };
+  }
+
+  /**
    * Time WebGPU against WASM on the same input and switch to WebGPU only when it is faster and its
    * joints agree with WASM's within BACKEND_AGREEMENT_M. Skips software adapters. Runs in the
    * generate queue, so it never overlaps a run; the model stays usable on WASM throughout.
@@ -405,6 +484,7 @@ export class ActFormerModel {
   private async measureNow(classId: number, seed: number, batch: number, runs: number): Promise<BackendTrial> {
     const adapter = await webGpuAdapter();
     const base = { adapter: adapter.description, kind: adapter.kind, batch };
+    if (this.backend === 'js') return { ...base, chosen: 'js', reason: 'on the JavaScript runtime (onnxruntime not loaded)' };
     if (this.backend !== 'wasm') return { ...base, chosen: this.backend, reason: 'already on WebGPU' };
     if (adapter.kind !== 'hardware') {
       const reason = adapter.kind === 'none' ? adapter.description : `software WebGPU adapter (${adapter.description}) skipped`;
@@ -419,7 +499,7 @@ export class ActFormerModel {
       return { ...base, chosen: 'wasm', reason: `WebGPU session failed (${errorText(e)})` };
     }
     const noise = seededNoise(seed, batch, this.meta.latent_size, this.meta.frames);
-    const time = async (ort: OrtModule, session: OrtTypes.InferenceSession) => {
+    const time = async (ort: OrtModule | null, session: Session) => {
       const ms: number[] = [];
       let joints: Float32Array = new Float32Array(0);
       for (let i = 0; i <= runs; i++) {   // the first run warms up and is not counted
@@ -461,7 +541,7 @@ export class ActFormerModel {
 
   /** The GPUDevice onnxruntime uses, when on WebGPU (e.g. to watch or, in tests, destroy it). */
   async webgpuDevice(): Promise<{ destroy(): void; lost: Promise<unknown> } | null> {
-    if (this.backend !== 'webgpu') return null;
+    if (this.backend !== 'webgpu' || !this.ort) return null;
     try {
       return ((await this.ort.env.webgpu.device) as unknown as { destroy(): void; lost: Promise<unknown> }) ?? null;
     } catch {
@@ -523,7 +603,7 @@ export class ActFormerModel {
     const session = this.session;
     void (async () => {
       try {
-        const device = (await this.ort.env.webgpu.device) as unknown as { lost?: Promise<{ message?: string; reason?: string }> } | undefined;
+        const device = (await this.ort?.env.webgpu.device) as unknown as { lost?: Promise<{ message?: string; reason?: string }> } | undefined;
         const info = await device?.lost;
         if (info && this.session === session && this.backend === 'webgpu' && !this.disposed) {
           this.deviceLost = info.message || info.reason || 'unknown reason';
@@ -542,19 +622,26 @@ export class ActFormerModel {
   }
 }
 
-/** One session run: feeds from class and noise, shape-checked joints copied out of ORT's buffers. */
+/**
+ * One session run: feeds from class and noise, shape-checked joints copied out of the runtime's
+ * buffers. `ort` is null for the JavaScript runtime (plain objects are its tensors).
+ */
 async function runOnce(
-  ort: OrtModule, session: OrtTypes.InferenceSession, meta: ModelMeta, classId: number, noise: Float32Array, batch: number,
+  ort: OrtModule | null, session: Session, meta: ModelMeta, classId: number, noise: Float32Array, batch: number,
 ): Promise<{ joints: Float32Array; runMs: number }> {
-  const { Tensor } = ort;
   const { latent_size: Z, frames: T, persons: P } = meta;
   const J = meta.joints.length;
-  const feeds = {
-    class_id: new Tensor('int64', BigInt64Array.from({ length: batch }, () => BigInt(classId)), [batch]),
-    noise: new Tensor('float32', noise, [batch, Z, T]),
-  };
+  const ids = BigInt64Array.from({ length: batch }, () => BigInt(classId));
   const t0 = now();
-  const results = await session.run(feeds);
+  const results: Record<string, { dims: readonly number[]; data: unknown; location?: string; getData?: (release?: boolean) => Promise<unknown>; dispose?: () => void }> = ort
+    ? await (session as OrtTypes.InferenceSession).run({
+      class_id: new ort.Tensor('int64', ids, [batch]),
+      noise: new ort.Tensor('float32', noise, [batch, Z, T]),
+    })
+    : await (session as JsSessionLike).run({
+      class_id: { type: 'int64', data: ids, dims: [batch] },
+      noise: { type: 'float32', data: noise, dims: [batch, Z, T] },
+    });
   const runMs = now() - t0;
   const out = results.joints ?? results[session.outputNames[0]];
   const want = [batch, P, T, J, 3];
@@ -562,16 +649,26 @@ async function runOnce(
     throw new Error(`model output "joints" has shape [${out?.dims.join(', ')}], expected [${want.join(', ')}]`);
   }
   // Copy out of ORT's buffers (WebGPU tensors must be downloaded; WASM views may be reused).
-  const data = out.location === 'gpu-buffer' ? await out.getData(true) : out.data;
+  const data = out.location === 'gpu-buffer' && out.getData ? await out.getData(true) : out.data;
   const joints = Float32Array.from(data as Float32Array);
   for (const t of Object.values(results)) t.dispose?.();
   return { joints, runMs };
 }
 
-async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort: OrtModule; session: OrtTypes.InferenceSession; backend: Backend; reason: string }> {
+async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort: OrtModule | null; session: Session; backend: Backend; reason: string }> {
   const choice = opts.backend ?? 'auto';
   let reason = '';
-  if (choice === 'auto') {
+  if (choice === 'js' || (choice === 'auto' && opts.jsFirst)) {
+    try {
+      const session = await (opts.createJsSession ?? JsSession.create)(bytes);
+      return {
+        ort: null, session, backend: 'js',
+        reason: choice === 'js' ? 'JavaScript runtime requested' : 'first motion on the JavaScript runtime while onnxruntime loads',
+      };
+    } catch (e) {
+      reason = `the JavaScript runtime cannot run this model (${errorText(e)}), using WASM`;
+    }
+  } else if (choice === 'auto') {
     // WASM first: fast to start and predictable; WebGPU is timed afterwards (measureBackends)
     reason = 'WASM first; WebGPU is measured in the background';
   } else if (choice === 'webgpu') {
@@ -605,7 +702,7 @@ async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort:
  * warnings such as "Some nodes were not assigned to the preferred execution providers" (on WebGPU,
  * shape ops run on the CPU by design) through console.error, which env.logLevel does not silence.
  */
-export function sessionOptions(backend: Backend): OrtTypes.InferenceSession.SessionOptions {
+export function sessionOptions(backend: OrtBackend): OrtTypes.InferenceSession.SessionOptions {
   return { executionProviders: [backend], graphOptimizationLevel: 'all', logSeverityLevel: 3 };
 }
 

@@ -90,7 +90,7 @@ export function resolveVariations(raw: string | undefined): Resolved<number> {
 
 export function resolveBackend(raw: string | undefined): Resolved<BackendChoice> {
   if (raw === undefined || raw === '' || raw === 'auto') return { value: 'auto' };
-  if (raw === 'webgpu' || raw === 'wasm') return { value: raw };
+  if (raw === 'webgpu' || raw === 'wasm' || raw === 'js') return { value: raw };
   return { value: 'auto', notice: `Backend “${clip(raw)}” is unknown; using automatic selection.` };
 }
 

@@ -11,7 +11,7 @@ import {
 } from '../src/exporters';
 import {
   ActFormerModel, errorText, formatBytes, loadManifest, loadMeta,
-  type BackendChoice, type ModelMeta, type Progress,
+  type Backend, type BackendChoice, type ModelMeta, type Progress,
 } from '../src/model';
 import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
@@ -24,6 +24,7 @@ import {
 import { PERSON_COLOURS } from '../src/skeleton';
 import type { ActformerHook } from '../src/hook';
 import { readParams, resolveBackend, writeParams } from '../src/state';
+import { createJsSession, prestartJsWorker } from './js-runtime';
 import { getOrt, numThreads, probeWebGPU, warmUp } from './ort';
 
 const MODELS_URL = new URL('./models/', document.baseURI).href;
@@ -116,7 +117,7 @@ function safeLocalStorage(): Storage | null {
 }
 
 const app = new AppController(catalogue, (req) => ActFormerModel.load({
-  baseUrl: MODELS_URL, getOrt, numThreads: numThreads(), ...req,
+  baseUrl: MODELS_URL, getOrt, numThreads: numThreads(), createJsSession, ...req,
 }), {
   busy: (busy) => { setBusy(busy); updateStale(); },
   progress: (p, file) => showProgress(p, file),
@@ -172,11 +173,13 @@ function showError(message: string | null) {
   if (message) ui.errorText.textContent = message;
 }
 
+const BACKEND_NAMES: Record<Backend, string> = { webgpu: 'WebGPU', wasm: 'WASM', js: 'JS' };
+
 // ---- Status line --------------------------------------------------------------------------
 function updateStatus() {
   const { model, last } = app;
   const b = model?.backend;
-  ui.statusBackend.textContent = b ? (b === 'webgpu' ? 'WebGPU' : 'WASM') : '—';
+  ui.statusBackend.textContent = b ? BACKEND_NAMES[b] : '—';
   ui.statusBackend.className = `chip ${b ?? ''}`;
   const t = app.trial;
   const timings = t?.wasmMs !== undefined ? ` Measured on this device: WASM ${t.wasmMs.toFixed(1)} ms, WebGPU ${t.webgpuMs?.toFixed(1)} ms per run.` : '';
@@ -865,7 +868,7 @@ function bindUi() {
     setBusy(true);
     try {
       const b = await app.setBackend(state.backend);
-      if (state.backend !== 'auto' && b !== state.backend) notify(`${state.backend === 'webgpu' ? 'WebGPU' : 'WASM'} is not available here: ${model.backendReason}.`);
+      if (state.backend !== 'auto' && b !== state.backend) notify(`${BACKEND_NAMES[state.backend]} is not available here: ${model.backendReason}.`);
       await generate();
     } catch (e) {
       notify(`Could not switch backend: ${errorText(e)}`, 'error');
@@ -1051,12 +1054,15 @@ async function start() {
   syncPlaybar();
   const params = readParams(location.search);
   const backendParam = resolveBackend(params.backend);
+  if (backendParam.value === 'auto' || backendParam.value === 'js') prestartJsWorker();
   // Start fetching the runtime (the build that will be used) while the catalogue loads.
   let runtimeStarted!: () => void;
   const runtimeFetching = new Promise<void>((r) => (runtimeStarted = r));
   void (async () => {
-    // Automatic mode starts on WASM (WebGPU is timed after the first motion), so only an explicit
-    // ?backend=webgpu fetches the larger WebGPU runtime up front.
+    // Automatic mode draws the first motion with the JavaScript runtime and loads onnxruntime only
+    // after it (AppController.measure): its 11 MB download and compile were most of the wait. An
+    // explicit ?backend=wasm|webgpu starts fetching that runtime at once.
+    if (backendParam.value === 'auto' || backendParam.value === 'js') return;
     const t0 = performance.now();
     const gpu = backendParam.value === 'webgpu' && await probeWebGPU();
     if (backendParam.value === 'webgpu') log('webgpu-probe', `${gpu ? 'adapter found' : 'no adapter'} (${Math.round(performance.now() - t0)} ms)`);
@@ -1084,18 +1090,23 @@ async function start() {
 
   const loading = selectModel(state.model);
   // The WebGL set-up and the first frame's shader compile block the main thread for a while
-  // (hundreds of ms with a software GL): start them once the model and runtime downloads are
-  // under way, so that the network and the WASM compile overlap them. Starting them earlier
-  // held the WebGPU probe's answer, and with it the runtime download, behind them (~300 ms).
-  await Promise.race([runtimeFetching, new Promise((r) => setTimeout(r, 1000))]);
+  // (hundreds of ms with a software GL): run them while something else works — in automatic
+  // mode the JavaScript runtime's worker computing the first motion (the model file was
+  // preloaded from the page's head), else the onnxruntime download and compile.
+  const first = loading.then((ok) => (ok ? generate() : undefined));
+  const handedOver = state.backend === 'auto' || state.backend === 'js'
+    ? loading.then(() => new Promise((r) => setTimeout(r, 0)))   // the run is posted to the worker by then
+    : runtimeFetching;
+  await Promise.race([handedOver, new Promise((r) => setTimeout(r, state.backend === 'auto' ? 400 : 1000))]);
   initRenderer();
   renderer?.setFollow(ui.follow.checked);
+  if (app.last) showResult(app.last, null);   // the first motion came in before the view existed
   log('renderer', 'ready');
   void renderer?.prepare().catch(() => undefined).finally(() => {
     log('renderer', 'shaders compiled');
     startRenderLoop();
   });
-  if (await loading) await generate();
+  await first;
   startRenderLoop();
   hook.isReady = true;
 }

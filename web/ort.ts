@@ -6,7 +6,7 @@
  * ORT at those bundled files. `warmUp()` opens a tiny session at page start so the .wasm
  * download + compile run in parallel with the model download.
  */
-import { configureOrt, hasWebGPU, sessionOptions, type Backend, type OrtModule } from '../src/model';
+import { configureOrt, hasWebGPU, sessionOptions, type OrtBackend, type OrtModule } from '../src/model';
 import jsepWasmUrl from 'onnxruntime-web/ort-wasm-simd-threaded.jsep.wasm?url';
 import wasmOnlyUrl from 'onnxruntime-web/ort-wasm-simd-threaded.wasm?url';
 
@@ -33,7 +33,7 @@ function load(build: Build): Promise<OrtModule> {
   return builds[build]!;
 }
 
-export function getOrt(backend: Backend): Promise<OrtModule> {
+export function getOrt(backend: OrtBackend): Promise<OrtModule> {
   // Once the WebGPU build is loaded, reuse it for WASM too (one runtime in memory).
   if (backend === 'wasm' && builds.webgpu && !builds.wasm) return builds.webgpu;
   return load(backend === 'webgpu' ? 'webgpu' : 'wasm');
@@ -44,7 +44,7 @@ export function getOrt(backend: Backend): Promise<OrtModule> {
  * `started` resolves once the .wasm request is out (its streaming compile runs off the main
  * thread from then on), `done` once the runtime is ready.
  */
-export function warmUp(backend: Backend): { started: Promise<void>; done: Promise<void> } {
+export function warmUp(backend: OrtBackend): { started: Promise<void>; done: Promise<void> } {
   let markStarted: () => void = () => undefined;
   const started = new Promise<void>((r) => (markStarted = r));
   const done = (async () => {

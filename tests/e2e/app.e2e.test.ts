@@ -659,11 +659,26 @@ describe('WebGPU (headless Chromium with --enable-unsafe-webgpu)', () => {
   before(async () => { gpuBrowser = await launchBrowser({ webgpu: true }); });
   after(async () => { await gpuBrowser?.close(); });
 
-  it('automatic backend: the first motion is on WASM with a software adapter present, which is skipped', async () => {
-    const { page, context } = await openApp(gpuBrowser!, server.url, { query: `?model=${MODEL}&seed=8` });
+  it('automatic backend: first motion from the JavaScript runtime, then WASM with the same joints; a software adapter is skipped', async () => {
+    const { page, context, logs } = await openApp(gpuBrowser!, server.url, { query: `?model=${MODEL}&seed=8` });
     try {
-      assert.equal((await last(page)).backend, 'wasm');
+      const first = await last(page);
+      assert.equal(first.backend, 'js', 'the first motion must not wait for onnxruntime');
+      // no onnxruntime file is fetched before the first motion is on screen
+      const beforeFirst = await page.evaluate(() => {
+        const at = window.__actformer!.firstMotionMs()!;
+        return performance.getEntriesByType('resource').filter((r) => /ort[.-]/.test(r.name) && r.startTime < at).map((r) => r.name);
+      });
+      assert.deepEqual(beforeFirst, []);
       await page.waitForFunction(() => window.__actformer!.events.some((e) => e.kind === 'backend-trial'), null, { timeout: 60_000 });
+      const upgrade = await page.evaluate(() => window.__actformer!.events.find((e) => e.kind === 'runtime')?.text ?? '');
+      assert.match(upgrade, /WASM: faster than the JavaScript runtime .* same joints/, logs.join('\n'));
+      // the same action and seed on WASM: the joints the JavaScript runtime drew, within 1e-4 m
+      await page.evaluate(() => window.__actformer!.generate({}));
+      const again = await last(page);
+      assert.equal(again.backend, 'wasm');
+      const diff = again.joints.reduce((m, v, i) => Math.max(m, Math.abs(v - first.joints[i])), 0);
+      assert.ok(diff <= 1e-4, `JavaScript runtime and WASM differ by ${diff} m`);
       const trial = await page.evaluate(() => window.__actformer!.events.find((e) => e.kind === 'backend-trial')!.text);
       const adapter = await page.evaluate(async () => {
         const gpu = (navigator as Navigator & { gpu?: { requestAdapter(): Promise<{ info?: { description?: string; architecture?: string } } | null> } }).gpu;
@@ -673,7 +688,7 @@ describe('WebGPU (headless Chromium with --enable-unsafe-webgpu)', () => {
       // SwiftShader here: skipped as software. On a machine with a real GPU the trial times both.
       if (/swiftshader/i.test(adapter)) assert.match(trial, /software WebGPU adapter .* skipped/);
       assert.equal((await appState(page)).backendInUse, /swiftshader/i.test(adapter) ? 'wasm' : (await appState(page)).backendInUse);
-      assert.match(await page.getAttribute('#status-backend', 'title') ?? '', /WASM first|measured|skipped|WebGPU/);
+      assert.match(await page.getAttribute('#status-backend', 'title') ?? '', /JavaScript runtime|measured|skipped|WebGPU/);
       assert.match(await page.evaluate(() => document.querySelector<HTMLSelectElement>('#backend')!.options[0].text), /measured/);
     } finally {
       await context.close();

@@ -4,7 +4,7 @@ import {
   AppController, Catalogue, describeModel, exportContext, initialState, layoutChanged, storageMemory,
   type LoadedModel, type LoadRequest,
 } from '../../src/app';
-import type { BackendTrial, GenerateResult, ModelMeta } from '../../src/model';
+import type { Backend, BackendChoice, BackendTrial, GenerateResult, ModelMeta, RuntimeUpgrade } from '../../src/model';
 import { exportBaseName, motionToJson } from '../../src/exporters';
 import { jointOffset, NTU_SKELETON } from '../../src/skeleton';
 import { readParams } from '../../src/state';
@@ -39,23 +39,38 @@ class FakeModel implements LoadedModel {
   readonly skeleton: LoadedModel['skeleton'] = {} as LoadedModel['skeleton'];
   readonly sizeBytes = 1000;
   readonly fp16 = false;
-  backend: 'wasm' | 'webgpu' = 'wasm';
+  backend: Backend = 'wasm';
   backendReason = 'test';
   disposed = false;
-  runs: { classId: number; seed: number; batch: number; done: ReturnType<typeof deferred<void>> }[] = [];
+  runs: { classId: number; seed: number; batch: number; backend: Backend; done: ReturnType<typeof deferred<void>> }[] = [];
   autoResolve = true;
   constructor(readonly meta: ModelMeta) {}
   get id() { return this.meta.id; }
   async generate(classId: number, seed: number, batch = 1): Promise<GenerateResult> {
     const done = deferred<void>();
-    this.runs.push({ classId, seed, batch, done });
+    this.runs.push({ classId, seed, batch, backend: this.backend, done });
     if (this.autoResolve) done.resolve();
     await done.promise;
     const motion = { batch, persons: this.meta.persons, frames: this.meta.frames, classId, seeds: [seed], fps: 30 };
     return { motion, ms: 1, runMs: 1, backend: this.backend } as unknown as GenerateResult;
   }
-  async setBackend(choice: 'auto' | 'wasm' | 'webgpu') { this.backend = choice === 'webgpu' ? 'webgpu' : 'wasm'; return this.backend; }
+  async setBackend(choice: BackendChoice) { this.backend = choice === 'webgpu' || choice === 'js' ? choice : 'wasm'; return this.backend; }
   async dispose() { this.disposed = true; }
+}
+
+/** Opens on the JavaScript runtime and moves to WASM in leaveJavaScript(), as ActFormerModel does. */
+class JsFirstModel extends FakeModel {
+  upgrades = 0;
+  constructor(meta: ModelMeta, private diff: number) {
+    super(meta);
+    this.backend = 'js';
+  }
+  async leaveJavaScript(): Promise<RuntimeUpgrade | null> {
+    if (this.backend !== 'js') return null;
+    this.upgrades++;
+    this.backend = 'wasm';
+    return { jsMs: 50, wasmMs: 5, maxDiffM: this.diff, chosen: 'wasm', reason: 'WASM: faster' };
+  }
 }
 
 describe('initial state from the URL', () => {
@@ -262,6 +277,51 @@ describe('backend by measurement', () => {
     await again.generate();
     expect(models[1].trials).toBe(0);
     expect(trials.map((t) => t.chosen)).toEqual(['webgpu', 'webgpu']);
+  });
+
+  it('a model opened on the JavaScript runtime moves to onnxruntime after the first motion, even with a remembered trial', async () => {
+    const storage = mapStorage();
+    const cat = catalogue(['a', meta('a')]);
+    const loads: LoadRequest[] = [];
+    const models: JsFirstModel[] = [];
+    const make = (diff: number) => new AppController(cat, async (req) => {
+      loads.push(req);
+      const m = new JsFirstModel(req.meta, diff);
+      models.push(m);
+      return m;
+    }, {}, storageMemory(storage));
+    const app = make(1e-6);
+    await app.selectModel('a');
+    expect(loads[0].jsFirst).toBe(true);
+    await app.generate();
+    expect(models[0].runs.map((r) => r.backend)).toEqual(['js']);
+    await app.measure();
+    expect(models[0].upgrades).toBe(1);
+    expect(app.upgrade?.chosen).toBe('wasm');
+    expect(models[0].trials).toBe(1);                        // then WebGPU is timed, from WASM
+    // a later visit remembers WASM: still JavaScript first, moved on, no second WebGPU trial
+    storage.setItem(`actformer:backend:${AppController.memoryKey(meta('a'), true)}`, JSON.stringify({ ...app.trial, chosen: 'wasm' }));
+    const again = make(1e-6);
+    await again.selectModel('a');
+    expect(loads[1]).toMatchObject({ backend: 'auto', jsFirst: true });
+    await again.generate();
+    await again.measure();
+    expect(models[1].upgrades).toBe(1);
+    expect(models[1].trials).toBe(0);
+    expect(models[1].backend).toBe('wasm');
+    // the runtimes disagree: the motion is made again on the checked runtime
+    storage.m.clear();
+    const odd = make(0.01);
+    await odd.selectModel('a');
+    await odd.generate();
+    await odd.measure();
+    await odd.idle();
+    expect(models[2].runs.map((r) => r.backend)).toEqual(['js', 'wasm']);
+    // a manual backend never starts on JavaScript
+    const manual = make(0);
+    manual.state.backend = 'wasm';
+    await manual.selectModel('a');
+    expect(loads[3]).toMatchObject({ backend: 'wasm', jsFirst: false });
   });
 
   it('a manual backend is not measured; unreadable memory counts as none', async () => {
