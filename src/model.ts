@@ -311,8 +311,9 @@ export interface BackendTrial {
 export const BACKEND_AGREEMENT_M = 1e-4;
 
 /**
- * A loaded generator. `generate()` runs are serialised; a failing WebGPU run (error, device lost,
- * non-finite output) switches the model to WASM, reports it via onBackendChange, and is retried.
+ * A loaded generator. `generate()` runs are serialised; a failing WebGPU or JavaScript-runtime run
+ * (error, device lost, non-finite output) switches the model to WASM, reports it via
+ * onBackendChange, and is retried.
  */
 export class ActFormerModel {
   readonly skeleton: Skeleton;
@@ -573,8 +574,9 @@ export class ActFormerModel {
     try {
       out = await this.runSession(classId, noise, batch);
     } catch (e) {
-      if (this.backend !== 'webgpu') throw e;
-      await this.fallBackToWasm(`WebGPU failed: ${errorText(e)}`);
+      if (this.backend === 'wasm') throw e;
+      const what = this.backend === 'webgpu' ? 'WebGPU failed' : 'the JavaScript runtime cannot run this model';
+      await this.fallBackToWasm(`${what}: ${errorText(e)}`);
       out = await this.runSession(classId, noise, batch);
     }
     const J = this.meta.joints.length;
@@ -587,7 +589,7 @@ export class ActFormerModel {
 
   private async runSession(classId: number, noise: Float32Array, batch: number): Promise<{ joints: Float32Array; runMs: number }> {
     const out = await runOnce(this.ort, this.session, this.meta, classId, noise, batch);
-    if (this.backend === 'webgpu' && !allFinite(out.joints)) throw new Error('non-finite joints from WebGPU');
+    if (this.backend !== 'wasm' && !allFinite(out.joints)) throw new Error(`non-finite joints from ${this.backend === 'js' ? 'the JavaScript runtime' : 'WebGPU'}`);
     return out;
   }
 

@@ -800,10 +800,6 @@ const OPS: Record<string, Op> = {
 };
 
 /** The operators this runtime implements (for messages and tests). */
-/** Per-operator milliseconds, summed over runs, when set (benchmarks). */
-export let PROFILE: Record<string, number> | null = null;
-export function profileOps(on: boolean): Record<string, number> | null { PROFILE = on ? {} : null; return PROFILE; }
-
 export const SUPPORTED_OPS = Object.keys(OPS).sort();
 
 // ---- Session -------------------------------------------------------------------------------
@@ -905,9 +901,7 @@ export class JsSession implements JsSessionLike {
         if (i && !t) throw new OnnxJsError(`${nodeName(node)}: input "${i}" is not computed before it is used`);
         return t;
       });
-      const t0 = PROFILE ? performance.now() : 0;
       const outs = op(ins, node);
-      if (PROFILE) PROFILE[node.op] = (PROFILE[node.op] ?? 0) + performance.now() - t0;
       node.outputs.forEach((o, k) => { if (o) values.set(o, outs[k]); });
       for (const f of free) values.delete(f);
     }

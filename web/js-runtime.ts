@@ -1,7 +1,8 @@
 /**
  * A session of the JavaScript ONNX runtime that runs in a Web Worker (web/js-runtime.worker.ts),
  * with the same shape as JsSession (inputNames, outputNames, run, release). Where workers are
- * unavailable the runtime runs on the main thread instead.
+ * unavailable the runtime runs on the main thread instead. A model the runtime cannot run is
+ * reported by the first run (an OnnxJsError), on which ActFormerModel moves to WASM.
  */
 import { JsSession, OnnxJsError, type Feed, type JsSessionLike, type JsTensor } from '../src/onnx-js';
 
@@ -47,19 +48,32 @@ export async function createJsSession(bytes: Uint8Array): Promise<JsSessionLike>
     pending.set(id, { resolve, reject });
     worker.postMessage({ ...msg, id });
   });
-  let opened: Record<string, unknown>;
-  try {
-    opened = await call({ kind: 'create', bytes: bytes.slice() });
-  } catch (e) {
-    worker.terminate();
-    // a worker that cannot start (blocked by policy, no module workers): run on this thread
-    if (e instanceof OnnxJsError) throw e;
-    return JsSession.create(bytes);
-  }
+  // Open the model and return at once: a run asked for meanwhile is posted straight away and the
+  // worker starts it as soon as the model is open, so the page can set up WebGL in the meantime.
+  const names = { inputs: [] as string[], outputs: ['joints'] };
+  const opened: Promise<JsSessionLike | null> = call({ kind: 'create', bytes: bytes.slice() }).then(
+    (o) => { names.inputs = o.inputNames as string[]; names.outputs = o.outputNames as string[]; return null; },
+    (e) => {
+      worker.terminate();
+      if (e instanceof OnnxJsError) throw e;            // the model itself: the caller falls back to WASM
+      return JsSession.create(bytes);                    // the worker could not start: this thread
+    },
+  );
+  opened.catch(() => undefined);                         // reported by the first run
   return {
-    inputNames: opened.inputNames as string[],
-    outputNames: opened.outputNames as string[],
-    run: async (feeds: Record<string, Feed>) => (await call({ kind: 'run', feeds })).out as Record<string, JsTensor>,
-    release: async () => { await call({ kind: 'release' }).catch(() => undefined); worker.terminate(); },
+    get inputNames() { return names.inputs; },
+    get outputNames() { return names.outputs; },
+    run: async (feeds: Record<string, Feed>) => {
+      const posted = call({ kind: 'run', feeds });
+      posted.catch(() => undefined);
+      const here = await opened;
+      return here ? here.run(feeds) : (await posted).out as Record<string, JsTensor>;
+    },
+    release: async () => {
+      const here = await opened.catch(() => null);
+      if (here) return here.release();
+      await call({ kind: 'release' }).catch(() => undefined);
+      worker.terminate();
+    },
   };
 }

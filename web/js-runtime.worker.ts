@@ -12,8 +12,13 @@ warmUpKernels(60);
 
 type Request = { id: number; kind: 'create'; bytes: Uint8Array } | { id: number; kind: 'run'; feeds: Record<string, Feed> } | { id: number; kind: 'release' };
 
-self.onmessage = async (e: MessageEvent<Request>) => {
-  const req = e.data;
+// one request at a time, in order (a run may arrive while the model is still being opened)
+let queue: Promise<void> = Promise.resolve();
+self.onmessage = (e: MessageEvent<Request>) => {
+  queue = queue.then(() => handle(e.data));
+};
+
+async function handle(req: Request): Promise<void> {
   try {
     if (req.kind === 'create') {
       session = await JsSession.create(req.bytes);
@@ -32,4 +37,4 @@ self.onmessage = async (e: MessageEvent<Request>) => {
   } catch (err) {
     self.postMessage({ id: req.id, ok: false, error: err instanceof Error ? err.message : String(err), name: err instanceof Error ? err.name : 'Error' });
   }
-};
+}

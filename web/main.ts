@@ -236,6 +236,7 @@ function startRenderLoop() {
       r.setFrame(player.tick(dt));
       if (player.frame !== before || !player.playing) syncPlaybar();
     }
+    const renderStart = performance.now();
     if (last) r.render();
     else r.renderIfChanged();
     recording?.copyFrame();
@@ -243,7 +244,7 @@ function startRenderLoop() {
     if (last && firstMotionAt === null) {
       firstMotionAt = performance.now();
       performance.mark('actformer:first-motion');
-      log('first-motion', `${Math.round(firstMotionAt - t0)} ms after script start, ${Math.round(firstMotionAt)} ms after navigation`);
+      log('first-motion', `${Math.round(firstMotionAt - t0)} ms after script start, ${Math.round(firstMotionAt)} ms after navigation (its frame took ${Math.round(firstMotionAt - renderStart)} ms)`);
     }
   });
 }

@@ -302,6 +302,27 @@ describe('errors name what is wrong', () => {
     await expect(s.run({ x: { type: 'int64', dims: [2], data: BigInt64Array.of(1n, 2n) } })).rejects.toThrow(/must be float32/);
   });
 
+  it('a JavaScript-runtime session that fails on its first run (as the worker reports it) moves the model to WASM', async () => {
+    const { base, fetch } = diskFetch();
+    const events: BackendEvent[] = [];
+    const model0 = await ActFormerModel.load({
+      baseUrl: base, id: ids[0], fetch, backend: 'auto', jsFirst: true, getOrt: loadOrtWeb, onBackendChange: (e) => events.push(e),
+      createJsSession: async () => ({
+        inputNames: [], outputNames: ['joints'], release: async () => undefined,
+        run: () => Promise.reject(new OnnxJsError('the JavaScript runtime does not implement "Conv"')),
+      }),
+    });
+    try {
+      expect(model0.backend).toBe('js');
+      const r = await model0.generate(0, 3, 1);
+      expect(r.backend).toBe('wasm');
+      expect(events.map((e) => `${e.from}->${e.to}:${e.cause}`)).toEqual(['null->js:initial', 'js->wasm:fallback']);
+      expect(events[1].reason).toMatch(/JavaScript runtime cannot run this model: .*Conv/);
+    } finally {
+      await model0.dispose();
+    }
+  });
+
   it('a model the page cannot run on JS falls back to WASM with the reason', async () => {
     // the load path: an unsupported model on backend 'js' opens WASM and says why
     const { base, fetch } = diskFetch();
