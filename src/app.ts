@@ -470,7 +470,6 @@ export class AppController {
     const state = this.state, shown = shownState(state);
     const t0 = performance.now();
     const text = state.sequence, options = sequenceOptions(state);
-    const backend = model.backend;
     let runMs = 0, runs = 0;
     const seqModel = sequenceModel(model);
     seqModel.run = async (c, s, b) => {
@@ -482,7 +481,7 @@ export class AppController {
     const deliver = (motion: Motion, steps: ChosenStep[], complete: boolean) => {
       if (my !== this.generation || this.model !== model) return;
       const previous = this.last;
-      this.last = { motion, ms: performance.now() - t0, runMs, backend, sequence: { text, options, steps, complete, runs } };
+      this.last = { motion, ms: performance.now() - t0, runMs, backend: model.backend, sequence: { text, options, steps, complete, runs } };
       this.shown = { ...shown, model: model.id };
       ev.result?.(this.last, previous);
     };
@@ -494,6 +493,8 @@ export class AppController {
         onPartial: (p) => {
           if (my !== this.generation || this.model !== model) { abort.abort(); return; }
           deliver(p.motion, p.steps, false);
+          // the first step is on screen: the rest runs ~10x faster once onnxruntime has taken over
+          if (model.backend === 'js') void this.measure();
         },
       });
       deliver(r.motion, r.steps, true);

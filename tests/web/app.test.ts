@@ -416,6 +416,39 @@ describe('sequences in the controller', () => {
     expect(app.staleReason()).toBeNull();
   });
 
+  it('a sequence opened on the JavaScript runtime moves to onnxruntime once its first step is shown', async () => {
+    const m = meta('a');
+    class JsFigureModel extends FigureModel {
+      upgrades = 0;
+      constructor(meta0: ModelMeta) { super(meta0); this.backend = 'js'; }
+      // a run takes a while, as in a worker
+      override async generate(classId: number, seed: number, batch = 1): Promise<GenerateResult> {
+        const backend = this.backend;
+        await new Promise((r) => setTimeout(r, 2));
+        const r = await super.generate(classId, seed, batch);
+        return { ...r, backend };
+      }
+      async leaveJavaScript(): Promise<RuntimeUpgrade | null> {
+        if (this.backend !== 'js') return null;
+        this.upgrades++;
+        this.backend = 'wasm';
+        return { jsMs: 50, wasmMs: 5, maxDiffM: 1e-6, chosen: 'wasm', reason: 'WASM: faster' };
+      }
+    }
+    let model!: JsFigureModel;
+    const app = new AppController(catalogue(['a', m]), async () => (model = new JsFigureModel(m)));
+    app.state.sequence = 'walk:1,run,bow:2,walk,run,bow';
+    await app.selectModel('a');
+    await app.generate();
+    await app.idle();
+    expect(model.upgrades).toBe(1);
+    const backends = model.runs.map((r) => r.backend);
+    expect(backends[0]).toBe('js');
+    expect(backends.at(-1)).not.toBe('js');
+    expect(backends.filter((b) => b === 'js').length).toBeLessThanOrEqual(2);   // at most the step already queued
+    expect(app.last?.backend).not.toBe('js');
+  });
+
   it('a sequence that cannot be made leaves the motion on screen and says why', async () => {
     const m = meta('a');
     const notices: string[] = [];
