@@ -25,7 +25,7 @@ import { PERSON_COLOURS } from '../src/skeleton';
 import type { ActformerHook } from '../src/hook';
 import { readParams, resolveBackend, writeParams } from '../src/state';
 import { createJsSession, prestartJsWorker } from './js-runtime';
-import { getOrt, numThreads, probeWebGPU, warmUp } from './ort';
+import { getOrt, numThreads, ortReady, probeWebGPU, warmUp } from './ort';
 
 const MODELS_URL = new URL('./models/', document.baseURI).href;
 const t0 = performance.now();
@@ -118,6 +118,8 @@ function safeLocalStorage(): Storage | null {
 
 const app = new AppController(catalogue, (req) => ActFormerModel.load({
   baseUrl: MODELS_URL, getOrt, numThreads: numThreads(), createJsSession, ...req,
+  // once onnxruntime is loaded (a later model switch), opening a session on it beats the JS runtime
+  jsFirst: req.jsFirst && !ortReady(),
 }), {
   busy: (busy) => { setBusy(busy); updateStale(); },
   progress: (p, file) => showProgress(p, file),

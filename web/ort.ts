@@ -28,9 +28,17 @@ function load(build: Build): Promise<OrtModule> {
     const mod = (build === 'webgpu' ? await import('onnxruntime-web') : await import('onnxruntime-web/wasm')) as unknown as OrtModule;
     mod.env.wasm.wasmPaths = { wasm: abs(build === 'webgpu' ? jsepWasmUrl : wasmOnlyUrl) };
     configureOrt(mod, { numThreads: numThreads() });
+    ready.add(build);
     return mod;
   })();
   return builds[build]!;
+}
+
+const ready = new Set<Build>();
+
+/** Has a runtime build finished loading? (Then a new model opens on it directly, no JS first.) */
+export function ortReady(): boolean {
+  return ready.size > 0;
 }
 
 export function getOrt(backend: OrtBackend): Promise<OrtModule> {
