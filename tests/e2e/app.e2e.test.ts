@@ -637,6 +637,26 @@ describe(`sequences (model ${SEQ_MODEL})`, () => {
   });
 });
 
+describe('JavaScript runtime alone (?backend=js)', () => {
+  it('generates two-person variations without fetching onnxruntime at all', async () => {
+    const { page, context, logs } = await openApp(browser, server.url, { query: '?model=cmu-2p&seed=3&n=2&backend=js' });
+    try {
+      const r = await last(page);
+      assert.equal(r.backend, 'js');
+      assert.deepEqual(r.dims.slice(0, 2), [2, 2]);
+      assert.ok(r.joints.every(Number.isFinite));
+      assert.equal(await text(page, '#status-backend'), 'JS');
+      await page.waitForTimeout(1500);   // no hand-over in a manual choice
+      assert.equal((await appState(page)).backendInUse, 'js');
+      const ortFiles = await page.evaluate(() => performance.getEntriesByType('resource').map((e) => e.name).filter((n) => /\/ort[.-]/.test(n)));
+      assert.deepEqual(ortFiles, []);
+      assert.deepEqual(consoleErrors(logs), []);
+    } finally {
+      await context.close();
+    }
+  });
+});
+
 describe('without WebGL', () => {
   it('says so in the page, and still generates and offers downloads', async () => {
     const noGl = await launchBrowser({ extraArgs: ['--disable-webgl', '--disable-3d-apis'] });
