@@ -97,11 +97,40 @@ def load_generator(path, use_ema=True):
 
 
 def snapshot(ckpt, with_moments=False):
-    """Compact resumable snapshot: G, D, EMA weights in fp16, step, RNG state (optimiser optional)."""
+    """Compact resumable snapshot: G, D, EMA weights in fp16, step, RNG state; with_moments adds
+    Adam's running averages in compact form (compact_moments), so a resume continues the same
+    optimisation instead of restarting Adam."""
     half = lambda sd: None if sd is None else {k: (v.half() if v.is_floating_point() else v) for k, v in sd.items()}
     out = {k: ckpt[k] for k in ("format", "config", "step", "wall_time", "rng", "dataset", "hardware", "history")}
     out["lineage"] = ckpt.get("lineage", [])
     out.update(format="actformer-snapshot-v1", G=half(ckpt["G"]), D=half(ckpt["D"]), G_ema=half(ckpt["G_ema"]))
-    out["opt_g"] = ckpt["opt_g"] if with_moments else None
-    out["opt_d"] = ckpt["opt_d"] if with_moments else None
+    keep = with_moments and ckpt.get("opt_g") is not None
+    out["opt_g"] = compact_moments(ckpt["opt_g"]) if keep else None
+    out["opt_d"] = compact_moments(ckpt["opt_d"]) if keep else None
     return out
+
+
+def compact_moments(opt_state):
+    """Adam's state for a snapshot: exp_avg_sq in bf16 (fp32's range: squared gradients underflow
+    fp16), exp_avg only where beta1 > 0 (with the paper's beta1 = 0 it is just the last gradient,
+    which the next step recomputes). About the size of the fp16 weights, not 4x."""
+    beta1 = {i: g["betas"][0] for g in opt_state["param_groups"] for i in g["params"]}
+    state = {}
+    for i, st in opt_state["state"].items():
+        c = {"step": st["step"], "exp_avg_sq": st["exp_avg_sq"].to(torch.bfloat16)}
+        if beta1.get(i, 0.0) != 0.0:
+            c["exp_avg"] = st["exp_avg"].to(torch.bfloat16)
+        state[i] = c
+    return {"state": state, "param_groups": opt_state["param_groups"], "compact": True}
+
+
+def expand_moments(opt_state):
+    """The optimiser state_dict torch.optim.Adam loads, from a full or compact_moments one."""
+    if not opt_state.get("compact"):
+        return opt_state
+    state = {}
+    for i, st in opt_state["state"].items():
+        sq = st["exp_avg_sq"].float()
+        state[i] = {"step": st["step"], "exp_avg_sq": sq,
+                    "exp_avg": st["exp_avg"].float() if "exp_avg" in st else torch.zeros_like(sq)}
+    return {"state": state, "param_groups": opt_state["param_groups"]}

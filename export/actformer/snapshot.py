@@ -3,8 +3,10 @@
     python -m actformer.snapshot ~/.cache/actformer/runs/NAME/last.pt --out checkpoints/NAME.pt [--with-moments]
 
 fp16 G, D and EMA weights + step, wall time, RNG state, dataset identity and the loss history;
-`python -m actformer.train --config NAME --resume checkpoints/NAME.pt` continues from it (Adam's
-moments restart unless --with-moments was given)."""
+`python -m actformer.train --config NAME --resume checkpoints/NAME.pt` continues from it. Without
+--with-moments Adam restarts its running averages there (fresh second moments make the first
+updates lr-sized for every weight); with it they are kept compactly (bf16 second moments, ~2x the
+snapshot), so the run continues the same optimisation."""
 import argparse
 import sys
 from pathlib import Path
@@ -16,7 +18,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoint")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--with-moments", action="store_true", help="keep the optimiser state (about 2x larger)")
+    ap.add_argument("--with-moments", action="store_true", help="keep Adam's running averages (bf16; about 2x larger)")
     args = ap.parse_args(argv)
     try:
         ckpt = load_checkpoint(args.checkpoint)

@@ -29,6 +29,7 @@ from .checkpoint import (  # noqa: F401
     atomic_save,
     atomic_write,
     effective_state,
+    expand_moments,
     generator_from_checkpoint,
     load_checkpoint,
     load_generator,
@@ -250,8 +251,8 @@ class Trainer:
         self._load_generators(ckpt)
         self.D.load_state_dict(_cast_like(ckpt["D"], self.D.state_dict()))
         if ckpt.get("opt_g") is not None:
-            self.opt_g.load_state_dict(ckpt["opt_g"])
-            self.opt_d.load_state_dict(ckpt["opt_d"])
+            self.opt_g.load_state_dict(expand_moments(ckpt["opt_g"]))
+            self.opt_d.load_state_dict(expand_moments(ckpt["opt_d"]))
         elif self.rank == 0:
             print(f"[train] {source} has no optimiser moments: Adam restarts its running averages", file=sys.stderr)
         self.step, self.wall_time = int(ckpt["step"]), float(ckpt.get("wall_time", 0.0))

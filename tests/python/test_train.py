@@ -78,6 +78,30 @@ def test_snapshot_is_compact_and_resumable(tiny_dataset, tmp_path):
     assert resumed["config"]["train"]["d_steps"] == 1   # a command-line setting wins over the snapshot's config
 
 
+def test_snapshot_with_moments_continues_adam(tiny_dataset, tmp_path):
+    """A snapshot with --with-moments resumes Adam's running averages (bf16 second moments): the
+    next step lands much closer to the uninterrupted run's than a restart of Adam does."""
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data, betas=[0.0, 0.999])
+    assert T.main(["--config", str(cfg), "--steps", "3", "--out", str(tmp_path / "a"), "--no-progress"]) == 0
+    full = T.load_checkpoint(tmp_path / "a" / "last.pt")
+    with_m, without = T.snapshot(full, with_moments=True), T.snapshot(full)
+    st = with_m["opt_g"]["state"][0]
+    assert with_m["opt_g"]["compact"] and st["exp_avg_sq"].dtype == torch.bfloat16 and "exp_avg" not in st  # beta1 = 0
+    torch.testing.assert_close(st["exp_avg_sq"].float(), full["opt_g"]["state"][0]["exp_avg_sq"], rtol=1e-2, atol=0)
+    T.atomic_save(with_m, tmp_path / "m.pt")
+    T.atomic_save(without, tmp_path / "n.pt")
+    full_size = (tmp_path / "a" / "last.pt").stat().st_size
+    assert (tmp_path / "n.pt").stat().st_size < (tmp_path / "m.pt").stat().st_size < 0.75 * full_size
+    runs = {}
+    for name, src in (("full", tmp_path / "a" / "last.pt"), ("moments", tmp_path / "m.pt"), ("restart", tmp_path / "n.pt")):
+        assert T.main(["--config", str(cfg), "--resume", str(src), "--steps", "4", "--out", str(tmp_path / name), "--no-progress"]) == 0
+        runs[name] = T.load_checkpoint(tmp_path / name / "last.pt")
+    dist = lambda a, b: sum(float((a["G"][k].float() - b["G"][k].float()).abs().sum()) for k in a["G"] if a["G"][k].is_floating_point())
+    assert runs["moments"]["step"] == 4
+    assert dist(runs["moments"], runs["full"]) < 0.5 * dist(runs["restart"], runs["full"])
+
+
 def test_divergence_stops_and_keeps_last_checkpoint(tiny_dataset, tmp_path, monkeypatch):
     data = tiny_dataset(persons=2)
     cfg = small_config(tmp_path, data)
