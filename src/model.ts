@@ -435,9 +435,7 @@ export class ActFormerModel {
     const js = await runOnce(null, this.session, this.meta, classId, noise, 1);
     let ort: OrtModule, session: OrtTypes.InferenceSession;
     try {
-      ort = await this.opts.getOrt('wasm');
-      configureOrt(ort, this.opts);
-      session = await ort.InferenceSession.create(this.bytes, sessionOptions('wasm'));
+      ({ ort, session } = await openOrtSession(this.bytes, this.opts, 'wasm'));
     } catch (e) {
       const reason = `onnxruntime could not start (${errorText(e)}): staying on the JavaScript runtime`;
       this.backendReason = reason;
@@ -451,9 +449,7 @@ export class ActFormerModel {
       if (i > 0) runs.push(wasm.runMs);
     }
     const wasmMs = Math.min(...runs);
-    let maxDiffM = 0;
-    for (let i = 0; i < js.joints.length; i++) maxDiffM = Math.max(maxDiffM, Math.abs(js.joints[i] - wasm.joints[i]));
-    if (!allFinite(js.joints)) maxDiffM = Number.POSITIVE_INFINITY;
+    const maxDiffM = disagreementM(wasm.joints, js.joints);
     const agree = maxDiffM <= BACKEND_AGREEMENT_M;
     if (agree && js.runMs < wasmMs) {
       await session.release().catch(() => undefined);
@@ -493,9 +489,7 @@ export class ActFormerModel {
     }
     let gpuOrt: OrtModule, gpuSession: OrtTypes.InferenceSession;
     try {
-      gpuOrt = await this.opts.getOrt('webgpu');
-      configureOrt(gpuOrt, this.opts);
-      gpuSession = await gpuOrt.InferenceSession.create(this.bytes, sessionOptions('webgpu'));
+      ({ ort: gpuOrt, session: gpuSession } = await openOrtSession(this.bytes, this.opts, 'webgpu'));
     } catch (e) {
       return { ...base, chosen: 'wasm', reason: `WebGPU session failed (${errorText(e)})` };
     }
@@ -514,9 +508,7 @@ export class ActFormerModel {
     try {
       const wasm = await time(this.ort, this.session);
       const gpu = await time(gpuOrt, gpuSession);
-      let maxDiffM = 0;
-      for (let i = 0; i < wasm.joints.length; i++) maxDiffM = Math.max(maxDiffM, Math.abs(wasm.joints[i] - gpu.joints[i]));
-      if (!allFinite(gpu.joints)) maxDiffM = Number.POSITIVE_INFINITY;
+      const maxDiffM = disagreementM(wasm.joints, gpu.joints);
       const trial = { ...base, wasmMs: wasm.ms, webgpuMs: gpu.ms, maxDiffM };
       const agree = maxDiffM <= BACKEND_AGREEMENT_M;
       if (gpu.ms < wasm.ms && agree) {
@@ -676,10 +668,7 @@ async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort:
   } else if (choice === 'webgpu') {
     if (await hasWebGPU()) {
       try {
-        const ort = await opts.getOrt('webgpu');
-        configureOrt(ort, opts);
-        const session = await ort.InferenceSession.create(bytes, sessionOptions('webgpu'));
-        return { ort, session, backend: 'webgpu', reason: 'WebGPU requested' };
+        return { ...(await openOrtSession(bytes, opts, 'webgpu')), backend: 'webgpu', reason: 'WebGPU requested' };
       } catch (e) {
         reason = `WebGPU session failed (${errorText(e)}), using WASM`;
       }
@@ -690,13 +679,28 @@ async function openSession(bytes: Uint8Array, opts: LoadOptions): Promise<{ ort:
     reason = 'WASM requested';
   }
   try {
-    const ort = await opts.getOrt('wasm');
-    configureOrt(ort, opts);
-    const session = await ort.InferenceSession.create(bytes, sessionOptions('wasm'));
-    return { ort, session, backend: 'wasm', reason };
+    return { ...(await openOrtSession(bytes, opts, 'wasm')), backend: 'wasm', reason };
   } catch (e) {
     throw new ModelLoadError('session', `onnxruntime could not open the model: ${errorText(e)}`, undefined, { cause: e });
   }
+}
+
+/** onnxruntime for `backend`, configured, with a session on the model bytes. */
+async function openOrtSession(bytes: Uint8Array, opts: LoadOptions, backend: OrtBackend): Promise<{ ort: OrtModule; session: OrtTypes.InferenceSession }> {
+  const ort = await opts.getOrt(backend);
+  configureOrt(ort, opts);
+  return { ort, session: await ort.InferenceSession.create(bytes, sessionOptions(backend)) };
+}
+
+/**
+ * Largest joint difference (metres) of a candidate runtime's output from the reference's;
+ * infinite when the candidate's output is not finite.
+ */
+function disagreementM(reference: Float32Array, candidate: Float32Array): number {
+  if (!allFinite(candidate)) return Number.POSITIVE_INFINITY;
+  let m = 0;
+  for (let i = 0; i < reference.length; i++) m = Math.max(m, Math.abs(reference[i] - candidate[i]));
+  return m;
 }
 
 /**

@@ -126,6 +126,14 @@ class Reader {
     if (this.pos > this.end) throw new OnnxJsError('truncated protobuf message');
   }
 
+  /** Visit every field of this message; `read` consumes a field and returns true, or false to skip it. */
+  each(read: (field: number, wire: number) => boolean): void {
+    while (this.pos < this.end) {
+      const [f, w] = this.key();
+      if (!read(f, w)) this.skip(w);
+    }
+  }
+
   /** A repeated int64 field, packed or not. */
   ints(wire: number, into: number[]): void {
     if (wire === 2) { const r = this.sub(); while (r.pos < r.end) into.push(r.varint()); }
@@ -220,38 +228,34 @@ function readNode(r: Reader): Node {
 
 function readValueInfo(r: Reader): ValueInfo {
   const v: ValueInfo = { name: '', elemType: 0, dims: [] };
-  while (r.pos < r.end) {
-    const [f, w] = r.key();
+  const dim = (m: Reader): number | string => {              // TensorShapeProto.Dimension
+    let d: number | string = '?';
+    m.each((f) => {
+      if (f === 1) d = m.varint();
+      else if (f === 2) d = m.string();
+      else return false;
+      return true;
+    });
+    return d;
+  };
+  const tensorType = (m: Reader) => m.each((f) => {          // TypeProto.Tensor
+    if (f === 1) v.elemType = m.varint();
+    else if (f === 2) {
+      const shape = m.sub();                                 // TensorShapeProto
+      shape.each((sf) => { if (sf !== 1) return false; v.dims.push(dim(shape.sub())); return true; });
+    }
+    else return false;
+    return true;
+  });
+  r.each((f) => {
     if (f === 1) v.name = r.string();
     else if (f === 2) {
-      const type = r.sub();                                  // TypeProto
-      while (type.pos < type.end) {
-        const [tf, tw] = type.key();
-        if (tf !== 1) { type.skip(tw); continue; }
-        const tt = type.sub();                               // TypeProto.Tensor
-        while (tt.pos < tt.end) {
-          const [ef, ew] = tt.key();
-          if (ef === 1) v.elemType = tt.varint();
-          else if (ef === 2) {
-            const shape = tt.sub();                          // TensorShapeProto
-            while (shape.pos < shape.end) {
-              const [sf, sw] = shape.key();
-              if (sf !== 1) { shape.skip(sw); continue; }
-              const dim = shape.sub();
-              let d: number | string = '?';
-              while (dim.pos < dim.end) {
-                const [df, dw] = dim.key();
-                if (df === 1) d = dim.varint();
-                else if (df === 2) d = dim.string();
-                else dim.skip(dw);
-              }
-              v.dims.push(d);
-            }
-          } else tt.skip(ew);
-        }
-      }
-    } else r.skip(w);
-  }
+      const type = r.sub();                                  // TypeProto: tensor_type
+      type.each((tf) => { if (tf !== 1) return false; tensorType(type.sub()); return true; });
+    }
+    else return false;
+    return true;
+  });
   return v;
 }
 
@@ -266,10 +270,12 @@ export function parseOnnx(bytes: Uint8Array): OnnxGraph {
     else if (f === 8) {
       const o = r.sub();
       let domain = '', version = 0;
-      while (o.pos < o.end) {
-        const [of, ow] = o.key();
-        if (of === 1) domain = o.string(); else if (of === 2) version = o.varint(); else o.skip(ow);
-      }
+      o.each((of) => {
+        if (of === 1) domain = o.string();
+        else if (of === 2) version = o.varint();
+        else return false;
+        return true;
+      });
       if (domain === '' || domain === 'ai.onnx') opset = version;
     } else r.skip(w);
   }
