@@ -812,22 +812,6 @@ export const SUPPORTED_OPS = Object.keys(OPS).sort();
 
 export interface Feed { type: string; dims: readonly number[]; data: unknown }
 
-/**
- * Get V8 to optimise the hot loops before a model arrives: the first run of a model spent ~2/3 of
- * its time in not-yet-optimised matrix products. Runs the kernels on small inputs for ~`ms`.
- */
-export function warmUpKernels(ms = 40): void {
-  const M = 16, K = 64, N = 64;
-  const a = new Float32Array(M * K).fill(0.5), b = new Float32Array(K * N).fill(0.25), c = new Float32Array(M * N);
-  const acc = new Float64Array(2 * N);
-  const t0 = performance.now();
-  do {
-    for (let r = 0; r < 8; r++) gemm(a, 0, b, 0, c, 0, M, K, N, acc);
-    KERNELS.add(c, 0, c, 0, 1, b, 0, 1, M * N);
-    KERNELS.mul(c, 0, c, 0, 1, b, 0, 0, M * N);
-  } while (performance.now() - t0 < ms);
-}
-
 /** What the app needs of a session of this runtime (JsSession, or one in a worker: web/js-runtime.ts). */
 export interface JsSessionLike {
   readonly inputNames: string[];

@@ -3,12 +3,9 @@
  * computed while the main thread sets up WebGL. Messages: {id, kind: 'create', bytes} and
  * {id, kind: 'run', feeds}; answers {id, ok, ...} with output buffers transferred.
  */
-import { JsSession, warmUpKernels, type Feed } from '../src/onnx-js';
+import { JsSession, type Feed } from '../src/onnx-js';
 
 let session: JsSession | null = null;
-
-// The page starts this worker before the model file is in: spend the wait optimising the hot loops.
-warmUpKernels(60);
 
 type Request = { id: number; kind: 'create'; bytes: Uint8Array } | { id: number; kind: 'run'; feeds: Record<string, Feed> } | { id: number; kind: 'release' };
 
