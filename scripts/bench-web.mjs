@@ -225,6 +225,44 @@ async function browserBench(flops) {
       console.log(`page load → first motion drawn, ${label}: median ${firstMs.toFixed(0)} ms over ${LOADS} cold loads [${loads.map((l) => l.first.toFixed(0)).join(', ')}] (${loads[0]?.backend}; target ≤ 1500 ms)`);
     }
 
+    // Drawing: one frame rendered and read back (the read waits for the GPU process), per quality,
+    // in one page; with a software GL (SwiftShader here) the fast quality is what the page picks.
+    {
+      const browser = await launchBrowser({});
+      try {
+        const ctx = await newAppContext(browser, { viewport: { width: 1280, height: 800 } });
+        const page = await ctx.newPage();
+        await page.goto(`${server.url}?model=${MODEL}&seed=1&backend=wasm`);
+        await page.waitForFunction(() => window.__actformer?.isReady, null, { timeout: 120_000 });
+        const r = await page.evaluate(() => {
+          const mr = window.__actformer.renderer();
+          const gl = mr.renderer.getContext();
+          const px = new Uint8Array(4);
+          const frame = () => {
+            const t = [];
+            for (let i = 0; i < 11; i++) {
+              const a = performance.now();
+              mr.renderer.render(mr.scene, mr.camera);
+              gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+              if (i >= 2) t.push(performance.now() - a);
+            }
+            return t.sort((x, y) => x - y)[4];
+          };
+          const picked = mr.quality;
+          const ms = { detailed: [], fast: [] };
+          for (const q of ['detailed', 'fast', 'detailed', 'fast']) { mr.setQuality(q); ms[q].push(frame()); }
+          mr.setQuality(picked);
+          const info = window.__actformer.events.find((e) => e.kind === 'renderer')?.text ?? '';
+          return { picked, ms, info, antialias: gl.getContextAttributes().antialias, size: [gl.drawingBufferWidth, gl.drawingBufferHeight] };
+        });
+        const med = (a) => Math.min(...a);
+        console.log(`drawing (${r.info}; context antialias ${r.antialias}, ${r.size.join('×')} px in fast): detailed ${r.ms.detailed.map((x) => x.toFixed(0)).join('/')} ms, fast ${r.ms.fast.map((x) => x.toFixed(0)).join('/')} ms per frame -> fast ${(med(r.ms.detailed) / med(r.ms.fast)).toFixed(1)}× cheaper; the page picked ${r.picked}`);
+        await ctx.close();
+      } finally {
+        await browser.close();
+      }
+    }
+
     const gpu = await launchBrowser({ webgpu: true });
     try {
       const ctx = await newAppContext(gpu, { viewport: { width: 960, height: 600 } });

@@ -16,9 +16,15 @@ export interface RendererOptions {
   /** Element receiving seed labels for variations (absolutely positioned children). */
   labelLayer?: HTMLElement;
   colours?: readonly string[];
-  /** Draw shadows (default true). */
+  /** Draw shadows (default: with 'detailed' quality). */
   shadows?: boolean;
+  /** 'detailed' (default): antialiased, shadows, a lit floor. 'fast': for WebGL drawn in
+   * software (no GPU), where the detailed floor alone cost ~45 ms a frame: no antialiasing (fixed
+   * when the view is created), no shadows, an unlit floor, 3/4 resolution. */
+  quality?: DrawQuality;
 }
+
+export type DrawQuality = 'detailed' | 'fast';
 
 export class WebGLUnavailableError extends Error {
   constructor(message: string) {
@@ -29,11 +35,29 @@ export class WebGLUnavailableError extends Error {
 
 /** True when the browser can give a WebGL2 context (three.js needs WebGL2). */
 export function webglAvailable(): boolean {
+  return probeWebGL() !== null;
+}
+
+/** Rasterisers that run on the CPU: SwiftShader (Chromium without a usable GPU), Mesa's
+ * llvmpipe/softpipe, Windows' Basic Render Driver. */
+export function isSoftwareRenderer(name: string): boolean {
+  return /swiftshader|llvmpipe|softpipe|software|basic render/i.test(name);
+}
+
+/**
+ * The WebGL2 renderer's name (unmasked where the browser allows) and whether it draws in
+ * software; null when the browser gives no WebGL2 context.
+ */
+export function probeWebGL(): { name: string; software: boolean } | null {
   try {
-    const c = document.createElement('canvas');
-    return !!c.getContext('webgl2');
+    const gl = document.createElement('canvas').getContext('webgl2');
+    if (!gl) return null;
+    const info = gl.getExtension('WEBGL_debug_renderer_info');
+    const name = String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER) ?? '');
+    gl.getExtension('WEBGL_lose_context')?.loseContext();   // browsers cap live contexts
+    return { name, software: isSoftwareRenderer(name) };
   } catch {
-    return false;
+    return null;
   }
 }
 
@@ -58,6 +82,9 @@ export class MotionRenderer {
   readonly controls: OrbitControls;
   private sun: THREE.DirectionalLight;
   private floor: THREE.Mesh;
+  private floorMaterials: Record<DrawQuality, THREE.Material>;
+  private pixelRatio = 1;
+  quality: DrawQuality;
   private joints: THREE.InstancedMesh;
   private limbs: THREE.InstancedMesh;
   private capacityFigures = 0;
@@ -99,16 +126,14 @@ export class MotionRenderer {
   constructor(readonly canvas: HTMLCanvasElement, opts: RendererOptions = {}) {
     let renderer: THREE.WebGLRenderer;
     try {
-      renderer = new THREE.WebGLRenderer({ canvas, antialias: true, powerPreference: 'high-performance' });
+      renderer = new THREE.WebGLRenderer({ canvas, antialias: (opts.quality ?? 'detailed') === 'detailed', powerPreference: 'high-performance' });
     } catch (e) {
       throw new WebGLUnavailableError(`WebGL2 is not available in this browser (${e instanceof Error ? e.message : e}).`);
     }
     this.renderer = renderer;
-    renderer.setPixelRatio(Math.min(globalThis.devicePixelRatio || 1, 2));
     renderer.outputColorSpace = THREE.SRGBColorSpace;
     renderer.toneMapping = THREE.ACESFilmicToneMapping;
     renderer.toneMappingExposure = 1.05;
-    renderer.shadowMap.enabled = opts.shadows ?? true;
     renderer.shadowMap.type = THREE.PCFShadowMap;
     this.colours = (opts.colours ?? PERSON_COLOURS).map((c) => new THREE.Color(c));
     this.labelLayer = opts.labelLayer;
@@ -142,30 +167,13 @@ export class MotionRenderer {
     rim.position.set(-4, 3, -5);
     this.scene.add(rim);
 
-    // Ground: a matte floor receiving shadows, with a 1 m grid and a 0.25 m sub-grid drawn in its
-    // shader (anti-aliased, lit and shadowed with the floor; no line primitives to clip).
-    const floorMat = new THREE.MeshStandardMaterial({ color: '#141925', roughness: 0.92, metalness: 0 });
-    floorMat.onBeforeCompile = (shader) => {
-      shader.vertexShader = shader.vertexShader
-        .replace('#include <common>', '#include <common>\nvarying vec2 vGridPos;')
-        .replace('#include <worldpos_vertex>', '#include <worldpos_vertex>\nvGridPos = (modelMatrix * vec4(transformed, 1.0)).xz;');
-      shader.fragmentShader = shader.fragmentShader
-        .replace('#include <common>', `#include <common>
-varying vec2 vGridPos;
-float gridLine(vec2 p, float spacing, float width) {
-  vec2 c = p / spacing;
-  vec2 w = fwidth(c);
-  vec2 g = abs(fract(c - 0.5) - 0.5) / max(w, vec2(1e-4));
-  float fade = 1.0 - smoothstep(0.15, 0.6, max(w.x, w.y));
-  return (1.0 - min(min(g.x, g.y) / width, 1.0)) * fade;
-}`)
-        .replace('#include <color_fragment>', `#include <color_fragment>
-float gMinor = gridLine(vGridPos, 0.25, 0.75);
-float gMajor = gridLine(vGridPos, 1.0, 1.0);
-diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.075, 0.09, 0.13), gMinor * 0.7);
-diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`);
+    // Ground: a matte floor receiving shadows with a grid (withGrid); the fast floor has the same
+    // grid, unlit: on a software GL the lit, shadowed floor was most of each frame.
+    this.floorMaterials = {
+      detailed: withGrid(new THREE.MeshStandardMaterial({ color: '#141925', roughness: 0.92, metalness: 0 })),
+      fast: withGrid(new THREE.MeshBasicMaterial({ color: '#1a2030' })),
     };
-    this.floor = new THREE.Mesh(new THREE.CircleGeometry(1, 96).rotateX(-Math.PI / 2), floorMat);
+    this.floor = new THREE.Mesh(new THREE.CircleGeometry(1, 96).rotateX(-Math.PI / 2), this.floorMaterials.detailed);
     this.floor.receiveShadow = true;
     this.floor.name = 'floor';
     this.scene.add(this.floor);
@@ -190,6 +198,18 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
       this.resizeObserver = new ResizeObserver(() => this.resize());
       this.resizeObserver.observe(canvas.parentElement ?? canvas);
     }
+    this.quality = opts.quality ?? 'detailed';
+    this.setQuality(this.quality, opts.shadows);
+  }
+
+  /** Switch between detailed and fast drawing (antialiasing stays as the view was created). */
+  setQuality(quality: DrawQuality, shadows = quality === 'detailed'): void {
+    this.quality = quality;
+    this.renderer.shadowMap.enabled = shadows;
+    this.floor.material = this.floorMaterials[quality];
+    this.floor.receiveShadow = shadows;
+    for (const m of [this.joints, this.limbs]) (m.material as THREE.Material).needsUpdate = true;
+    this.pixelRatio = Math.min(globalThis.devicePixelRatio || 1, 2) * (quality === 'fast' ? 0.75 : 1);
     this.resize();
   }
 
@@ -425,6 +445,7 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     const el = this.canvas.parentElement ?? this.canvas;
     const w = Math.max(1, el.clientWidth);
     const h = Math.max(1, el.clientHeight);
+    if (this.renderer.getPixelRatio() !== this.pixelRatio) this.renderer.setPixelRatio(this.pixelRatio);
     this.renderer.setSize(w, h, false);
     this.camera.aspect = w / h;
     this.camera.updateProjectionMatrix();
@@ -438,6 +459,8 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
     this.joints.geometry.dispose();
     this.limbs.geometry.dispose();
     (this.joints.material as THREE.Material).dispose();
+    for (const m of Object.values(this.floorMaterials)) m.dispose();
+    this.floor.geometry.dispose();
     for (const l of this.labels) l.remove();
     this.renderer.dispose();
   }
@@ -656,4 +679,30 @@ diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`
       el.style.transform = `translate(-50%, -100%) translate(${((this.v0.x + 1) / 2) * w}px, ${((1 - this.v0.y) / 2) * h}px)`;
     });
   }
+}
+
+/** A 1 m grid and a 0.25 m sub-grid drawn in the floor's shader (anti-aliased, lit and shadowed
+ * with the floor where its material is; no line primitives to clip). */
+function withGrid<M extends THREE.Material>(mat: M): M {
+  mat.onBeforeCompile = (shader) => {
+    shader.vertexShader = shader.vertexShader
+      .replace('#include <common>', '#include <common>\nvarying vec2 vGridPos;')
+      .replace('#include <worldpos_vertex>', '#include <worldpos_vertex>\nvGridPos = (modelMatrix * vec4(transformed, 1.0)).xz;');
+    shader.fragmentShader = shader.fragmentShader
+      .replace('#include <common>', `#include <common>
+varying vec2 vGridPos;
+float gridLine(vec2 p, float spacing, float width) {
+  vec2 c = p / spacing;
+  vec2 w = fwidth(c);
+  vec2 g = abs(fract(c - 0.5) - 0.5) / max(w, vec2(1e-4));
+  float fade = 1.0 - smoothstep(0.15, 0.6, max(w.x, w.y));
+  return (1.0 - min(min(g.x, g.y) / width, 1.0)) * fade;
+}`)
+      .replace('#include <color_fragment>', `#include <color_fragment>
+float gMinor = gridLine(vGridPos, 0.25, 0.75);
+float gMajor = gridLine(vGridPos, 1.0, 1.0);
+diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.075, 0.09, 0.13), gMinor * 0.7);
+diffuseColor.rgb = mix(diffuseColor.rgb, vec3(0.17, 0.2, 0.29), gMajor * 0.85);`);
+  };
+  return mat;
 }

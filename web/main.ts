@@ -17,7 +17,7 @@ import { parseSeed, randomSeed, UINT32_MAX } from '../src/noise';
 import { Player } from '../src/player';
 import { canEncodeFrames, CanvasRecorder, encodeWebM, webmType } from '../src/recorder';
 import { zipStore, type ZipEntry } from '../src/zip';
-import { MotionRenderer, VIEW_PRESETS, webglAvailable, WebGLUnavailableError, type ViewPreset } from '../src/renderer';
+import { MotionRenderer, probeWebGL, VIEW_PRESETS, WebGLUnavailableError, type DrawQuality, type ViewPreset } from '../src/renderer';
 import {
   DEFAULT_SEQUENCE_OPTIONS, formatSequence, parseSequence, SequenceError, sequenceLength, type SequenceStep,
 } from '../src/sequence';
@@ -54,6 +54,7 @@ const ui = {
   rigNames: $<HTMLInputElement>('rig-names'),
   downloadSample: $('download-sample'),
   backend: $<HTMLSelectElement>('backend'),
+  drawing: $<HTMLSelectElement>('drawing'),
   fp16Row: $('fp16-row'),
   fp16: $<HTMLInputElement>('fp16'),
   canvas: $<HTMLCanvasElement>('view'),
@@ -202,21 +203,41 @@ function updateStatus() {
 }
 
 // ---- Renderer ------------------------------------------------------------------------------
+const DRAWING_KEY = 'actformer.drawing';
+let softwareGl = false;
+
+/** The drawing quality for a choice: automatic is fast where WebGL is drawn in software. */
+function drawQuality(choice: string): DrawQuality {
+  return choice === 'fast' || choice === 'detailed' ? choice : softwareGl ? 'fast' : 'detailed';
+}
+
 function initRenderer() {
-  if (!webglAvailable()) {
+  const gl = probeWebGL();
+  if (!gl) {
     showNoWebgl('This page draws the figures with WebGL2, which this browser or device does not provide (it may be disabled, or the GPU is blocklisted). You can still generate motion and download it.');
     return;
   }
+  softwareGl = gl.software;
+  const choice = safeLocalStorage()?.getItem(DRAWING_KEY) ?? 'auto';
+  ui.drawing.value = ['auto', 'detailed', 'fast'].includes(choice) ? choice : 'auto';
+  const quality = drawQuality(ui.drawing.value);
+  labelAutoDrawing();
   try {
-    renderer = new MotionRenderer(ui.canvas, { labelLayer: ui.labels });
+    renderer = new MotionRenderer(ui.canvas, { labelLayer: ui.labels, quality });
   } catch (e) {
     showNoWebgl(e instanceof WebGLUnavailableError ? e.message : `The 3D view could not start: ${errorText(e)}`);
     return;
   }
+  log('renderer', `${quality} drawing (${gl.name || 'unnamed WebGL renderer'}${gl.software ? ', software' : ''})`);
   ui.canvas.addEventListener('webglcontextlost', (e) => {
     e.preventDefault();
     notify('The WebGL context was lost; the view resumes when the browser restores it.', 'warn');
   });
+}
+
+function labelAutoDrawing() {
+  const auto = [...ui.drawing.options].find((o) => o.value === 'auto');
+  if (auto) auto.textContent = `Auto (${softwareGl ? 'fast: this browser draws without a GPU' : 'detailed'})`;
 }
 
 /**
@@ -863,6 +884,10 @@ function bindUi() {
   ui.variations.addEventListener('change', () => { state.variations = Number(ui.variations.value); selectedSample = 0; onStateChange(); });
   ui.generate.addEventListener('click', () => { commitSeedInput(); void generate(); });
   ui.staleGenerate.addEventListener('click', () => void generate());
+  ui.drawing.addEventListener('change', () => {
+    safeLocalStorage()?.setItem(DRAWING_KEY, ui.drawing.value);
+    renderer?.setQuality(drawQuality(ui.drawing.value));
+  });
   ui.backend.addEventListener('change', async () => {
     state.backend = ui.backend.value as BackendChoice;
     writeUrl();

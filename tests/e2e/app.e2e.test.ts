@@ -405,6 +405,29 @@ describe(`app on WASM (model ${MODEL})`, () => {
     });
   }
 
+  it('drawing: fast on a software GL by default, Detailed on request, remembered (frame times: npm run bench)', async () => {
+    const { page, context } = await openApp(browser, server.url, { query: `?model=${MODEL}&seed=5&backend=wasm` });
+    try {
+      const info = await page.evaluate(() => {
+        const r = window.__actformer!.renderer()!;
+        return { quality: r.quality, antialias: r.renderer.getContextAttributes().antialias, shadows: r.renderer.shadowMap.enabled, log: window.__actformer!.events.filter((e) => e.kind === 'renderer').map((e) => e.text).join('; ') };
+      });
+      // headless Chromium here draws WebGL with SwiftShader
+      assert.match(info.log, /fast drawing \(.*SwiftShader.*, software\)/i);
+      assert.deepEqual([info.quality, info.antialias, info.shadows], ['fast', false, false]);
+      assert.match(await page.locator('#drawing option[value="auto"]').textContent() ?? '', /fast: this browser draws without a GPU/);
+      await page.click('summary:has-text("Settings")');
+      await page.selectOption('#drawing', 'detailed');
+      assert.deepEqual(await page.evaluate(() => [window.__actformer!.renderer()!.quality, window.__actformer!.renderer()!.renderer.shadowMap.enabled]), ['detailed', true]);
+      await page.reload();
+      await page.waitForFunction(() => window.__actformer?.isReady);
+      assert.equal(await page.evaluate(() => window.__actformer!.renderer()!.quality), 'detailed', 'the choice is remembered');
+      assert.equal(await page.inputValue('#drawing'), 'detailed');
+    } finally {
+      await context.close();
+    }
+  });
+
   it('exposes no test hook to ordinary visitors, and still shows motion', async () => {
     const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
     const page = await context.newPage();

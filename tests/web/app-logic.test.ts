@@ -2,6 +2,7 @@
 import { createHash } from 'node:crypto';
 import { describe, expect, it } from 'vitest';
 import { Player } from '../../src/player';
+import { isSoftwareRenderer } from '../../src/renderer';
 import { sha256js } from '../../src/sha256';
 import {
   JOINT_STYLES, jointKind, NTU_PARENTS, NTU_SKELETON, PERSON_COLOURS, restDirection, skeletonFromMeta,
@@ -71,6 +72,20 @@ describe('URL state', () => {
     expect(resolveModel(p.model, ['a'], 'a')).toEqual({ value: 'a' });
     expect(resolveAction(p.action, classes)).toEqual({ value: 0 });
     expect(resolveSeed(p.seed, () => 9)).toEqual({ value: 9 });
+  });
+});
+
+describe('drawing quality: software WebGL is recognised by its renderer name', () => {
+  it('names of CPU rasterisers are software, GPU names are not', () => {
+    for (const name of [
+      'ANGLE (Google, Vulkan 1.3.0 (SwiftShader Device (Subzero) (0x0000C0DE)), SwiftShader driver)',
+      'Google SwiftShader', 'llvmpipe (LLVM 15.0.6, 256 bits)', 'Mesa softpipe',
+      'ANGLE (Microsoft, Microsoft Basic Render Driver Direct3D11 vs_5_0 ps_5_0, D3D11)',
+    ]) expect(isSoftwareRenderer(name), name).toBe(true);
+    for (const name of [
+      'ANGLE (NVIDIA, NVIDIA GeForce RTX 3060 Direct3D11 vs_5_0 ps_5_0, D3D11)', 'Apple M1', 'ANGLE (Intel, Mesa Intel(R) UHD Graphics 620 (KBL GT2), OpenGL 4.6)',
+      'Mali-G78', 'Adreno (TM) 650', 'WebKit WebGL', '',
+    ]) expect(isSoftwareRenderer(name), name).toBe(false);
   });
 });
 
