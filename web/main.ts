@@ -212,7 +212,9 @@ function drawQuality(choice: string): DrawQuality {
 }
 
 function initRenderer() {
+  const t = performance.now();
   const gl = probeWebGL();
+  const probeMs = performance.now() - t;
   if (!gl) {
     showNoWebgl('This page draws the figures with WebGL2, which this browser or device does not provide (it may be disabled, or the GPU is blocklisted). You can still generate motion and download it.');
     return;
@@ -228,7 +230,7 @@ function initRenderer() {
     showNoWebgl(e instanceof WebGLUnavailableError ? e.message : `The 3D view could not start: ${errorText(e)}`);
     return;
   }
-  log('renderer', `${quality} drawing (${gl.name || 'unnamed WebGL renderer'}${gl.software ? ', software' : ''})`);
+  log('renderer', `${quality} drawing (${gl.name || 'unnamed WebGL renderer'}${gl.software ? ', software' : ''}); probe ${Math.round(probeMs)} ms, set-up ${Math.round(performance.now() - t - probeMs)} ms`);
   ui.canvas.addEventListener('webglcontextlost', (e) => {
     e.preventDefault();
     notify('The WebGL context was lost; the view resumes when the browser restores it.', 'warn');
