@@ -102,6 +102,8 @@ def bench_train(args):
     cfg = load_config(args.config)
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.batch_size:
+        cfg.train.batch_size = args.batch_size
     m, t = cfg.model, cfg.train
     feeder = _SyntheticFeeder(m.persons, m.num_classes, m.frames)
     rng = np.random.default_rng(0)
@@ -124,13 +126,13 @@ def bench_train(args):
         cfg.train.bf16 = bf16
         ds = types.SimpleNamespace(persons=m.persons, num_classes=m.num_classes, class_names=[str(i) for i in range(m.num_classes)],
                                    path="synthetic", sha256="", limb_lengths=np.zeros(25), meta={}, name="synthetic")
-        import actformer.data.feeder as feeder_mod
-        real_feeder = feeder_mod.Feeder
-        feeder_mod.Feeder = lambda *a, **k: feeder
+        from . import train as train_mod   # the trainer reads the synthetic crops
+        real_feeder = train_mod.Feeder
+        train_mod.Feeder = lambda *a, **k: feeder
         try:
             tr = Trainer(cfg, ds, "/tmp/actformer-bench")
         finally:
-            feeder_mod.Feeder = real_feeder
+            train_mod.Feeder = real_feeder
         results["optimised_bf16" if bf16 else "optimised_fp32"] = timed(tr.cycle)
     samples = t.batch_size * (t.d_steps + 1)
     ref = results["reference_fp32"]
@@ -189,6 +191,7 @@ def main(argv=None):
     tr.add_argument("--warmup", type=int, default=1)
     tr.add_argument("--threads", type=int, default=0)
     tr.add_argument("--no-bf16", action="store_true")
+    tr.add_argument("--batch-size", type=int, default=0, help="instead of the config's (the paper's 64)")
     inf = sub.add_parser("infer")
     inf.add_argument("--model", required=True)
     inf.add_argument("--checkpoint", required=True, help="the training checkpoint the ONNX was exported from")

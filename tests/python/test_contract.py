@@ -319,3 +319,18 @@ def test_export_refuses_metadata_that_breaks_the_contract(exported, tmp_path):
     bad_eval = _write(tmp_path / "bad.json", {"generated": [1, 2]})
     assert E.main(["--update-metadata", str(path), "--evaluation", str(bad_eval)]) == 2
     assert json.loads(path.read_text()) == meta    # nothing written
+
+
+def test_training_bench_times_the_reference_and_the_trainer(capsys):
+    """`bench train` runs the straightforward reference and the optimised trainer on synthetic crops
+    (it once broke silently when the trainer started importing its feeder by name) and its ratios
+    are the ratios of the times it prints."""
+    from actformer.bench import main
+    main(["train", "--config", "bandai_1p", "--cycles", "1", "--warmup", "0", "--threads", "1",
+          "--batch-size", "2", "--no-bf16"])
+    out = json.loads(capsys.readouterr().out)
+    assert out["batch"] == 2 and out["threads"] == 1
+    secs = out["seconds_per_cycle"]
+    assert set(secs) == {"reference_fp32", "optimised_fp32"} and all(v > 0 for v in secs.values())
+    ratio = secs["reference_fp32"] / secs["optimised_fp32"]
+    assert abs(out["speedup_vs_reference"]["optimised_fp32"] - ratio) < 0.02 + 0.02 * ratio
