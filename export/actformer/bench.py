@@ -126,7 +126,7 @@ def bench_train(args):
         cfg.train.bf16 = bf16
         ds = types.SimpleNamespace(persons=m.persons, num_classes=m.num_classes, class_names=[str(i) for i in range(m.num_classes)],
                                    path="synthetic", sha256="", limb_lengths=np.zeros(25), meta={}, name="synthetic")
-        from . import train as train_mod   # the trainer reads the synthetic crops
+        from . import train as train_mod  # the trainer reads the synthetic crops
         real_feeder = train_mod.Feeder
         train_mod.Feeder = lambda *a, **k: feeder
         try:
