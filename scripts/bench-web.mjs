@@ -206,23 +206,28 @@ async function browserBench(flops) {
     // backend mode: without any WebGPU adapter, and with a software one (SwiftShader) present.
     // The first motion must not depend on the adapter (WASM first, WebGPU timed afterwards).
     console.log(`Headless Chromium, vite preview on localhost (${server.url}):`);
-    for (const [label, opts] of [['no WebGPU adapter', {}], ['software WebGPU adapter present', { webgpu: true }]]) {
-      const browser = await launchBrowser(opts);
-      const loads = [];
-      try {
-        for (let i = 0; i < LOADS; i++) {
+    // Both browsers are open at once and their loads interleave (one, then the other): run one
+    // after the other, the second set was ~0.3 s slower whichever it was (measured both ways).
+    const variants = [['no WebGPU adapter', {}], ['software WebGPU adapter present', { webgpu: true }]];
+    const browsers = await Promise.all(variants.map(([, opts]) => launchBrowser(opts)));
+    const loads = variants.map(() => []);
+    try {
+      for (let i = 0; i < LOADS; i++) {
+        for (const [v, browser] of browsers.entries()) {
           const ctx = await newAppContext(browser, { viewport: { width: 1280, height: 800 } });
           const page = await ctx.newPage();
           await page.goto(`${server.url}?model=${MODEL}&seed=${i + 1}`);
           await page.waitForFunction(() => window.__actformer?.firstMotionMs() != null, null, { timeout: 120_000 });
-          loads.push(await page.evaluate(() => ({ first: window.__actformer.firstMotionMs(), backend: window.__actformer.state().backendInUse })));
+          loads[v].push(await page.evaluate(() => ({ first: window.__actformer.firstMotionMs(), backend: window.__actformer.state().backendInUse })));
           await ctx.close();
         }
-      } finally {
-        await browser.close();
       }
-      const firstMs = median(loads.map((l) => l.first));
-      console.log(`page load → first motion drawn, ${label}: median ${firstMs.toFixed(0)} ms over ${LOADS} cold loads [${loads.map((l) => l.first.toFixed(0)).join(', ')}] (${loads[0]?.backend}; target ≤ 1500 ms)`);
+    } finally {
+      await Promise.all(browsers.map((b) => b.close()));
+    }
+    for (const [v, [label]] of variants.entries()) {
+      const firstMs = median(loads[v].map((l) => l.first));
+      console.log(`page load → first motion drawn, ${label}: median ${firstMs.toFixed(0)} ms over ${LOADS} cold loads [${loads[v].map((l) => l.first.toFixed(0)).join(', ')}] (${loads[v][0]?.backend}; target ≤ 1500 ms)`);
     }
 
     // Drawing: one frame rendered and read back (the read waits for the GPU process), per quality,
