@@ -352,7 +352,8 @@ def total_cycles(cfg: Config, feeder):
 
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description="Train ActFormer (GAN).")
-    ap.add_argument("--config", required=True, help="packaged config name (cmu_2p, bandai_1p, ntu120_2p, ...) or YAML path")
+    ap.add_argument("--config", help="packaged config name (cmu_2p, bandai_1p, ntu120_2p, ...) or YAML path; "
+                                     "not needed with --resume CKPT or --finetune-from CKPT (the checkpoint holds it)")
     ap.add_argument("--data", help="dataset .npz (default: the config's data entry)")
     ap.add_argument("--resume", nargs="?", const="auto", help="resume from CKPT, or from OUT/last.pt when no path is given")
     ap.add_argument("--steps", type=int, help="train until this many generator steps in total (default: from epochs)")
@@ -379,7 +380,21 @@ def parse_args(argv=None):
                          "with --networks the discriminator takes that form, the generator keeps CKPT's")
     ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--minutes", type=float, default=None,
+                    help="stop (saving the checkpoint) after this much wall-clock time, e.g. a short GPU lease")
     return ap.parse_args(argv)
+
+
+def out_of_time(deadline, world_size, device):
+    """Past the wall-clock deadline? With several ranks, rank 0's clock decides for all, so that
+    every rank stops after the same step (a rank stopping alone would leave the others waiting)."""
+    late = time.time() >= deadline
+    if world_size > 1 and deadline != math.inf:
+        import torch.distributed as dist
+        flag = torch.tensor([float(late)], device=device)
+        dist.broadcast(flag, src=0)
+        late = bool(flag.item())
+    return late
 
 
 def main(argv=None):
@@ -398,6 +413,10 @@ def main(argv=None):
 
     resume_ckpt = base_ckpt = None
     out_dir = Path(args.out) if args.out else None
+    if args.minutes is not None and not args.minutes > 0:
+        raise ConfigError(f"--minutes must be > 0 (got {args.minutes:g})")
+    if not args.config and not args.finetune_from and args.resume in (None, "auto"):
+        raise ConfigError("--config is needed (a packaged config name or a YAML file) unless --resume CKPT or --finetune-from CKPT gives it")
     if args.finetune_from and args.resume:
         raise ConfigError("--finetune-from starts a new run from a checkpoint's weights and --resume continues a run: give one")
     if args.finetune_from:
@@ -441,7 +460,10 @@ def main(argv=None):
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
 
-    data_path = resolve_data_path(cfg, args.data or (resume_ckpt or base_ckpt or {}).get("dataset", {}).get("path"))
+    recorded = (resume_ckpt or base_ckpt or {}).get("dataset", {}).get("path")
+    if recorded and not Path(recorded).exists():
+        recorded = None   # trained in another checkout or on another machine: the config's data, here
+    data_path = resolve_data_path(cfg, args.data or recorded)
     dataset = load_dataset(data_path)
     known = resume_ckpt or base_ckpt
     if known is not None and known["dataset"]["sha256"] != dataset.sha256 and rank == 0:
@@ -470,8 +492,9 @@ def main(argv=None):
     except ImportError:  # pragma: no cover
         bar = None
     t_last = time.time()
+    deadline = t_last + 60 * args.minutes if args.minutes is not None else math.inf
     try:
-        while trainer.step < target and not stop["flag"]:
+        while trainer.step < target and not stop["flag"] and not out_of_time(deadline, world_size, trainer.device):
             stats = trainer.cycle()
             now = time.time()
             trainer.wall_time += now - t_last
@@ -495,7 +518,7 @@ def main(argv=None):
     path = trainer.save()
     trainer.write_log_and_plot()
     if rank == 0:
-        why = "stopped by signal" if stop["flag"] else "done"
+        why = "stopped by signal" if stop["flag"] else "done" if trainer.step >= target else f"time limit ({args.minutes:g} min) reached"
         print(f"[train] {why} at step {trainer.step}; checkpoint {path}", file=sys.stderr)
     if world_size > 1:
         import torch.distributed as dist

@@ -210,3 +210,44 @@ def test_finetune_and_resume_are_exclusive(tiny_dataset, tmp_path):
     cfg = small_config(tmp_path, data)
     with pytest.raises(T.ConfigError, match="--finetune-from"):
         T.main(["--config", str(cfg), "--finetune-from", "x.pt", "--resume", "--steps", "1", "--no-progress"])
+
+
+def test_minutes_stops_and_saves_where_it_got(tiny_dataset, tmp_path, capsys):
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--steps", "1000000", "--minutes", "0.01", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    ckpt = T.load_checkpoint(tmp_path / "r" / "last.pt")
+    assert 1 <= ckpt["step"] < 1000000
+    assert "time limit (0.01 min) reached" in capsys.readouterr().err
+    with pytest.raises(T.ConfigError, match="--minutes must be > 0"):
+        T.main(["--config", str(cfg), "--minutes", "0", "--out", str(tmp_path / "x"), "--no-progress"])
+    with pytest.raises(T.ConfigError, match="--config is needed"):
+        T.main(["--steps", "1", "--out", str(tmp_path / "x"), "--no-progress"])
+
+
+def test_train_burst_script_leaves_a_snapshot_the_cpu_resumes(tiny_dataset, tmp_path):
+    """scripts/train-burst.sh (for short GPU leases, run here on the CPU): trains a snapshot on for a
+    wall-clock budget without --config or --data (both from the snapshot), leaves the snapshot with
+    Adam's moments in parts under the size limit, the log, the plot and burst.json; the parts joined
+    resume here."""
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--steps", "2", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    T.atomic_save(T.snapshot(T.load_checkpoint(tmp_path / "r" / "last.pt"), with_moments=True), tmp_path / "small.pt")
+    out = tmp_path / "out"
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "BURST_PART_KB": "64", "PYTHONPATH": str(root / "export")}
+    res = subprocess.run(["bash", str(root / "scripts" / "train-burst.sh"), str(tmp_path / "small.pt"), "0.03", str(out)],
+                         cwd=root, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    parts = sorted(out.glob("small.pt.part-*"))
+    assert len(parts) >= 2 and all(p.stat().st_size <= 64 * 1024 for p in parts)
+    assert (out / "log.csv").exists() and (out / "loss.png").exists()
+    info = __import__("json").loads((out / "burst.json").read_text())
+    assert info["from_step"] == 2 and info["to_step"] > 2 and info["device"] == "cpu" and info["seconds_per_step"] > 0
+    joined = tmp_path / "joined.pt"
+    joined.write_bytes(b"".join(p.read_bytes() for p in parts))
+    snap = T.load_checkpoint(joined)
+    assert snap["step"] == info["to_step"] and snap["opt_g"]["compact"]
+    assert T.main(["--resume", str(joined), "--steps", str(info["to_step"] + 1), "--out", str(tmp_path / "cpu"), "--no-progress"]) == 0
+    assert T.load_checkpoint(tmp_path / "cpu" / "last.pt")["step"] == info["to_step"] + 1
