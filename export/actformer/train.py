@@ -253,6 +253,10 @@ class Trainer:
         if ckpt.get("opt_g") is not None:
             self.opt_g.load_state_dict(expand_moments(ckpt["opt_g"]))
             self.opt_d.load_state_dict(expand_moments(ckpt["opt_d"]))
+            # the learning rates are this run's (--lr-g/--lr-d may change them), not the saved ones
+            for opt, lr in ((self.opt_g, self.cfg.train.lr_g), (self.opt_d, self.cfg.train.lr_d)):
+                for group in opt.param_groups:
+                    group["lr"] = lr
         elif self.rank == 0:
             print(f"[train] {source} has no optimiser moments: Adam restarts its running averages", file=sys.stderr)
         self.step, self.wall_time = int(ckpt["step"]), float(ckpt.get("wall_time", 0.0))
@@ -368,6 +372,8 @@ def parse_args(argv=None):
     ap.add_argument("--scene-mirror", type=float, help="probability of mirroring a real scene left-right (0 = off)")
     ap.add_argument("--scene-rotate", type=float, help="turn real scenes about the vertical by up to this many degrees")
     ap.add_argument("--scene-speed", type=float, help="change real scenes' playback speed by up to this fraction (0.15)")
+    ap.add_argument("--lr-g", type=float, help="generator learning rate (the paper: 2e-4)")
+    ap.add_argument("--lr-d", type=float, help="discriminator learning rate (the paper: 2e-4)")
     ap.add_argument("--d-steps", type=int, help="discriminator steps per generator step (the paper: 4)")
     ap.add_argument("--networks", choices=["paper", "legacy"],
                     help="paper: the official code's networks (the configs' default); legacy: this project's first "
@@ -438,7 +444,7 @@ def main(argv=None):
     # command-line settings win over the config, also over a resumed checkpoint's
     for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
                        ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment),
-                       ("d_steps", args.d_steps), ("scene_mirror", args.scene_mirror),
+                       ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:
             setattr(cfg.train, key, value)

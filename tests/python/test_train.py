@@ -251,3 +251,15 @@ def test_train_burst_script_leaves_a_snapshot_the_cpu_resumes(tiny_dataset, tmp_
     assert snap["step"] == info["to_step"] and snap["opt_g"]["compact"]
     assert T.main(["--resume", str(joined), "--steps", str(info["to_step"] + 1), "--out", str(tmp_path / "cpu"), "--no-progress"]) == 0
     assert T.load_checkpoint(tmp_path / "cpu" / "last.pt")["step"] == info["to_step"] + 1
+
+
+def test_learning_rates_from_the_command_line_win_on_resume(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--steps", "1", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    assert T.main(["--resume", str(tmp_path / "r" / "last.pt"), "--steps", "2", "--lr-g", "5e-5", "--lr-d", "1e-4",
+                   "--out", str(tmp_path / "r2"), "--no-progress"]) == 0
+    ckpt = T.load_checkpoint(tmp_path / "r2" / "last.pt")
+    assert ckpt["config"]["train"]["lr_g"] == 5e-5 and ckpt["config"]["train"]["lr_d"] == 1e-4
+    assert [g["lr"] for g in ckpt["opt_g"]["param_groups"]] == [5e-5]
+    assert [g["lr"] for g in ckpt["opt_d"]["param_groups"]] == [1e-4]
