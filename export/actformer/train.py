@@ -379,6 +379,9 @@ def parse_args(argv=None):
                     help="paper: the official code's networks (the configs' default); legacy: this project's first "
                          "networks (per-joint spectral norm, forward flow, unpadded final conv, PyTorch init). "
                          "A fresh run only: a resumed run keeps its checkpoint's networks")
+    ap.add_argument("--d-spectral-norm", choices=["layer", "joint"],
+                    help="with --finetune-from: the discriminator's spectral norm per layer (the paper) or per joint "
+                         "(this project's first gain), whatever --networks sets for the rest")
     ap.add_argument("--pair-features", action="store_true",
                     help="fresh runs: the discriminator also reads each person's offset to the partner (model.d_pair_features)")
     ap.add_argument("--finetune-from", metavar="CKPT",
@@ -450,6 +453,10 @@ def main(argv=None):
             setattr(cfg.train, key, value)
     if args.networks is not None and base_ckpt is not None:
         discriminator_networks(cfg.model, args.networks)
+    if args.d_spectral_norm is not None:
+        if base_ckpt is None:
+            raise ConfigError("--d-spectral-norm changes the discriminator's form: only with --finetune-from CKPT")
+        cfg.model.d_spectral_norm = args.d_spectral_norm
     elif args.networks is not None:
         if resume_ckpt is not None:
             # cfg came from the checkpoint; the command line changes only cfg.train

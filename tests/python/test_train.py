@@ -263,3 +263,30 @@ def test_learning_rates_from_the_command_line_win_on_resume(tiny_dataset, tmp_pa
     assert ckpt["config"]["train"]["lr_g"] == 5e-5 and ckpt["config"]["train"]["lr_d"] == 1e-4
     assert [g["lr"] for g in ckpt["opt_g"]["param_groups"]] == [5e-5]
     assert [g["lr"] for g in ckpt["opt_d"]["param_groups"]] == [1e-4]
+
+
+def test_finetune_can_keep_the_per_joint_gain(tiny_dataset, tmp_path):
+    """--networks paper --d-spectral-norm joint: the official flow and padding over the legacy
+    per-joint spectral norm, so the discriminator's function stays close to the one the generator
+    was trained against (each joint's block at operator norm 1 again); only with --finetune-from."""
+    from actformer.config import from_checkpoint_dict
+    from actformer.discriminator import Discriminator
+    from actformer.layers import raw_weight
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--networks", "legacy", "--steps", "2", "--out", str(tmp_path / "src"), "--no-progress"]) == 0
+    assert T.main(["--config", str(cfg), "--finetune-from", str(tmp_path / "src" / "last.pt"), "--networks", "paper",
+                   "--d-spectral-norm", "joint", "--steps", "2", "--out", str(tmp_path / "ft"), "--no-progress"]) == 0
+    ft = T.load_checkpoint(tmp_path / "ft" / "last.pt")
+    m = from_checkpoint_dict(ft["config"]).model
+    assert (m.d_spectral_norm, m.d_flow, m.d_final_pad) == ("joint", "backward", 1)
+    d = Discriminator(m)
+    d.load_state_dict({k: v.float() for k, v in ft["D"].items()})
+    layer = d.layers[1]
+    raw = raw_weight(layer.conv)
+    with torch.no_grad():
+        blocks = layer.conv.weight.reshape(layer.in_nodes, raw.shape[0] // layer.in_nodes, -1)
+        norms = torch.linalg.matrix_norm(blocks, ord=2)
+    assert torch.allclose(norms, torch.ones_like(norms), atol=2e-2), norms
+    with pytest.raises(T.ConfigError, match="only with --finetune-from"):
+        T.main(["--config", str(cfg), "--d-spectral-norm", "joint", "--steps", "1", "--out", str(tmp_path / "x"), "--no-progress"])
