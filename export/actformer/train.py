@@ -453,10 +453,6 @@ def main(argv=None):
             setattr(cfg.train, key, value)
     if args.networks is not None and base_ckpt is not None:
         discriminator_networks(cfg.model, args.networks)
-    if args.d_spectral_norm is not None:
-        if base_ckpt is None:
-            raise ConfigError("--d-spectral-norm changes the discriminator's form: only with --finetune-from CKPT")
-        cfg.model.d_spectral_norm = args.d_spectral_norm
     elif args.networks is not None:
         if resume_ckpt is not None:
             # cfg came from the checkpoint; the command line changes only cfg.train
@@ -465,6 +461,10 @@ def main(argv=None):
                                   f"networks; its weights cannot change architecture (start a fresh run)")
         elif args.networks == "legacy":
             use_legacy_networks(cfg)
+    if args.d_spectral_norm is not None:
+        if base_ckpt is None:
+            raise ConfigError("--d-spectral-norm changes the discriminator's form: only with --finetune-from CKPT")
+        cfg.model.d_spectral_norm = args.d_spectral_norm
     if args.pair_features and not cfg.model.d_pair_features:
         if resume_ckpt is not None or base_ckpt is not None:
             raise ConfigError("--pair-features changes the discriminator's input: start a fresh run")

@@ -290,3 +290,17 @@ def test_finetune_can_keep_the_per_joint_gain(tiny_dataset, tmp_path):
     assert torch.allclose(norms, torch.ones_like(norms), atol=2e-2), norms
     with pytest.raises(T.ConfigError, match="only with --finetune-from"):
         T.main(["--config", str(cfg), "--d-spectral-norm", "joint", "--steps", "1", "--out", str(tmp_path / "x"), "--no-progress"])
+
+
+def test_finetune_to_legacy_discriminator_keeps_the_generator_form(tiny_dataset, tmp_path):
+    """--networks legacy on a fine-tune changes only the discriminator's keys; the generator's stay
+    as its checkpoint was trained (the whole-config legacy switch is for fresh runs)."""
+    from actformer.config import LEGACY_NETWORKS, from_checkpoint_dict
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--steps", "1", "--out", str(tmp_path / "src"), "--no-progress"]) == 0
+    assert T.main(["--config", str(cfg), "--finetune-from", str(tmp_path / "src" / "last.pt"), "--networks", "legacy",
+                   "--steps", "1", "--out", str(tmp_path / "ft"), "--no-progress"]) == 0
+    m = from_checkpoint_dict(T.load_checkpoint(tmp_path / "ft" / "last.pt")["config"]).model
+    assert (m.d_spectral_norm, m.d_flow, m.d_final_pad) == tuple(LEGACY_NETWORKS[k] for k in ("d_spectral_norm", "d_flow", "d_final_pad"))
+    assert (m.g_final_norm_sn, m.init) == (True, "paper")
