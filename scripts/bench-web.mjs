@@ -260,8 +260,8 @@ async function browserBench(flops) {
           const info = window.__actformer.events.find((e) => e.kind === 'renderer')?.text ?? '';
           return { picked, ms, info, antialias: gl.getContextAttributes().antialias, size: [gl.drawingBufferWidth, gl.drawingBufferHeight] };
         });
-        const med = (a) => Math.min(...a);
-        console.log(`drawing (${r.info}; context antialias ${r.antialias}, ${r.size.join('×')} px in fast): detailed ${r.ms.detailed.map((x) => x.toFixed(0)).join('/')} ms, fast ${r.ms.fast.map((x) => x.toFixed(0)).join('/')} ms per frame -> fast ${(med(r.ms.detailed) / med(r.ms.fast)).toFixed(1)}× cheaper; the page picked ${r.picked}`);
+        const best = (a) => Math.min(...a);
+        console.log(`drawing (${r.info}; context antialias ${r.antialias}, ${r.size.join('×')} px at the picked quality): detailed ${r.ms.detailed.map((x) => x.toFixed(0)).join('/')} ms, fast ${r.ms.fast.map((x) => x.toFixed(0)).join('/')} ms per frame -> fast ${(best(r.ms.detailed) / best(r.ms.fast)).toFixed(1)}× cheaper (best of each); the page picked ${r.picked}`);
         await ctx.close();
       } finally {
         await browser.close();

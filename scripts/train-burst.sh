@@ -34,7 +34,8 @@ $py -m actformer.snapshot "$run/last.pt" --out "$out/$name.pt" --with-moments
 cp "$run/log.csv" "$run/loss.png" "$out/"
 $py - "$snap" "$out/$name.pt" "$out/burst.json" <<'PY'
 import json, sys, torch
-a, b = (torch.load(p, map_location="cpu", weights_only=False) for p in sys.argv[1:3])
+from actformer.checkpoint import load_checkpoint
+a, b = (load_checkpoint(p) for p in sys.argv[1:3])
 steps = b["step"] - a["step"]
 secs = b["wall_time"] - a["wall_time"]
 dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"

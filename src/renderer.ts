@@ -33,11 +33,6 @@ export class WebGLUnavailableError extends Error {
   }
 }
 
-/** True when the browser can give a WebGL2 context (three.js needs WebGL2). */
-export function webglAvailable(): boolean {
-  return probeWebGL() !== null;
-}
-
 /** Rasterisers that run on the CPU: SwiftShader (Chromium without a usable GPU), Mesa's
  * llvmpipe/softpipe, Windows' Basic Render Driver. */
 export function isSoftwareRenderer(name: string): boolean {
@@ -46,7 +41,7 @@ export function isSoftwareRenderer(name: string): boolean {
 
 /**
  * The WebGL2 renderer's name (unmasked where the browser allows) and whether it draws in
- * software; null when the browser gives no WebGL2 context.
+ * software; null when the browser gives no WebGL2 context (three.js needs WebGL2).
  */
 export function probeWebGL(): { name: string; software: boolean } | null {
   try {
@@ -83,7 +78,6 @@ export class MotionRenderer {
   private sun: THREE.DirectionalLight;
   private floor: THREE.Mesh;
   private floorMaterials: Record<DrawQuality, THREE.Material>;
-  private pixelRatio = 1;
   quality: DrawQuality;
   private joints: THREE.InstancedMesh;
   private limbs: THREE.InstancedMesh;
@@ -209,7 +203,6 @@ export class MotionRenderer {
     this.floor.material = this.floorMaterials[quality];
     this.floor.receiveShadow = shadows;
     for (const m of [this.joints, this.limbs]) (m.material as THREE.Material).needsUpdate = true;
-    this.pixelRatio = Math.min(globalThis.devicePixelRatio || 1, 2) * (quality === 'fast' ? 0.75 : 1);
     this.resize();
   }
 
@@ -445,7 +438,8 @@ export class MotionRenderer {
     const el = this.canvas.parentElement ?? this.canvas;
     const w = Math.max(1, el.clientWidth);
     const h = Math.max(1, el.clientHeight);
-    if (this.renderer.getPixelRatio() !== this.pixelRatio) this.renderer.setPixelRatio(this.pixelRatio);
+    const pixelRatio = Math.min(globalThis.devicePixelRatio || 1, 2) * (this.quality === 'fast' ? 0.75 : 1);
+    if (this.renderer.getPixelRatio() !== pixelRatio) this.renderer.setPixelRatio(pixelRatio);
     this.renderer.setSize(w, h, false);
     this.camera.aspect = w / h;
     this.camera.updateProjectionMatrix();
