@@ -21,24 +21,34 @@ def _draw(ax, joints_t, a, b):
         ax.plot(J[3, a], J[3, b], "o", color=COLOURS[p % 4], ms=3.5)
 
 
+def _bounds(joints):
+    """One frame box for the whole clip: centre and half-size (at least a 1.9 m person)."""
+    lo, hi = joints.reshape(-1, 3).min(0), joints.reshape(-1, 3).max(0)
+    return lo, (lo + hi) / 2, max((hi - lo).max() / 2, 0.9) + 0.05
+
+
+def _panel(ax, joints_t, a, lo, mid, half):
+    """One view of one frame: horizontal axis a, y up, floor line, fixed box, no ticks."""
+    _draw(ax, joints_t, a, 1)
+    ax.axhline(0, color="0.7", lw=0.8)
+    ax.set_xlim(mid[a] - half, mid[a] + half)
+    ax.set_ylim(min(lo[1], 0) - 0.05, min(lo[1], 0) + 2 * half)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
 def _figure(joints, frames, title):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     joints = np.asarray(joints, dtype=np.float64)
-    lo, hi = joints.reshape(-1, 3).min(0), joints.reshape(-1, 3).max(0)
-    mid, half = (lo + hi) / 2, max((hi - lo).max() / 2, 0.9) + 0.05
+    lo, mid, half = _bounds(joints)
     fig, axes = plt.subplots(2, len(frames), figsize=(1.9 * len(frames), 4.2), squeeze=False)
     for k, t in enumerate(frames):
         for row, (a, name) in enumerate(((0, "front (x)"), (2, "side (z)"))):
             ax = axes[row, k]
-            _draw(ax, joints[:, t], a, 1)
-            ax.axhline(0, color="0.7", lw=0.8)
-            ax.set_xlim(mid[a] - half, mid[a] + half)
-            ax.set_ylim(min(lo[1], 0) - 0.05, min(lo[1], 0) + 2 * half)
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
+            _panel(ax, joints[:, t], a, lo, mid, half)
             if row == 0:
                 ax.set_title(f"frame {t}", fontsize=8)
             if k == 0:
@@ -71,21 +81,14 @@ def render_gif(joints, path, title="", fps=15, step=2):
     joints = np.asarray(joints, dtype=np.float64)
     if joints.ndim == 3:
         joints = joints[None]
-    lo, hi = joints.reshape(-1, 3).min(0), joints.reshape(-1, 3).max(0)
-    mid, half = (lo + hi) / 2, max((hi - lo).max() / 2, 0.9) + 0.05
+    lo, mid, half = _bounds(joints)
     fig, axes = plt.subplots(1, 2, figsize=(6, 3.4))
     frames = range(0, joints.shape[1], step)
 
     def update(t):
         for ax, a in zip(axes, (0, 2)):
             ax.clear()
-            _draw(ax, joints[:, t], a, 1)
-            ax.axhline(0, color="0.7", lw=0.8)
-            ax.set_xlim(mid[a] - half, mid[a] + half)
-            ax.set_ylim(min(lo[1], 0) - 0.05, min(lo[1], 0) + 2 * half)
-            ax.set_aspect("equal")
-            ax.set_xticks([])
-            ax.set_yticks([])
+            _panel(ax, joints[:, t], a, lo, mid, half)
         axes[0].set_title("front (x, y)", fontsize=8)
         axes[1].set_title("side (z, y)", fontsize=8)
         fig.suptitle(f"{title}  frame {t}", fontsize=9)
