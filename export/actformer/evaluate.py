@@ -43,6 +43,8 @@ where the persons stand relative to each other (partner_distance is reported sep
 """
 import argparse
 import json
+import os
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -119,6 +121,54 @@ class TransferFeatures:
         per_person = joints.reshape(n * p, 1, *joints.shape[2:])  # Recognizer.embed re-centres each
         feats = self.recognizer.embed(per_person, batch_size)["features"]
         return {"features": feats.reshape(n, p, -1).max(axis=1)}
+
+
+class EmbeddingCache:
+    """Features of real windows kept on disk between evaluations. Each round crops the same real
+    windows for every model (the rounds are seeded), and scoring them is ~6/7 of a round's time,
+    so a second model on the same protocol only pays for its own samples. Content-addressed: the
+    key is a hash of the windows' bytes, the extractor's weights and this torch version, so an
+    entry can only be the features of exactly those windows (a stale entry is never hit)."""
+
+    def __init__(self, folder, extractor):
+        import hashlib
+
+        import torch
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        h = hashlib.sha256(f"{type(extractor).__name__} torch {torch.__version__}".encode())
+        nets = getattr(getattr(extractor, "recognizer", extractor), "nets", {})
+        for name in sorted(nets):
+            for key, value in nets[name].state_dict().items():
+                h.update(f"{name}.{key}".encode())
+                h.update(value.detach().cpu().contiguous().numpy().tobytes())
+        self.fingerprint = h.hexdigest()
+        self.extractor, self.hits, self.misses = extractor, 0, 0
+
+    def embed(self, joints, batch_size=256):
+        import hashlib
+        import zipfile
+        joints = np.ascontiguousarray(joints, np.float32)
+        key = hashlib.sha256(f"{self.fingerprint} {joints.shape}".encode() + joints.tobytes()).hexdigest()
+        path = self.folder / f"{key}.npz"
+        if path.exists():
+            try:
+                with np.load(path) as z:
+                    out = {k: z[k] for k in z.files}
+                self.hits += 1
+                return out
+            except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+                pass  # a truncated entry (an evaluation killed mid-write): compute it again
+        out = self.extractor.embed(joints, batch_size)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, **out)
+        tmp.replace(path)
+        self.misses += 1
+        return out
+
+
+def default_cache_dir():
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "actformer" / "eval-cache"
 
 
 def generate(sampler, class_ids, rng, batch_size, bar=None):
@@ -226,10 +276,12 @@ def summarise(rows):
     return out
 
 
-def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=False, recognizer_dataset=None):
+def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=False, recognizer_dataset=None,
+             cache_dir=None):
     """Run the protocol; returns the results dict (what --out writes). With `transfer`, `recognizer`
     is a single-person recognizer of another dataset (named `recognizer_dataset`) used as a
-    per-person feature extractor (TransferFeatures); accuracy is then null."""
+    per-person feature extractor (TransferFeatures); accuracy is then null. With `cache_dir`, the
+    real windows' features are kept there (EmbeddingCache): same results, faster the next time."""
     from tqdm import tqdm
 
     cfg = cfg or EvalConfig()
@@ -259,6 +311,8 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
     held_out = cfg.classes == "held-out"
     all_classes = np.flatnonzero(np.bincount(feeders["train"].labels, minlength=C) > 0)
     emb = lambda j: extractor.embed(j, cfg.batch_size)
+    cache = EmbeddingCache(cache_dir, extractor) if cache_dir else None
+    emb_real = (lambda j: cache.embed(j, cfg.batch_size)) if cache else emb
 
     rows = {"generated": [], "real": [], "copy": [], "ratio": [], "all_generated": [], "all_train": []}
     recalls = {"generated": [], "real": []}
@@ -275,19 +329,19 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
         tx, ty = split_takes(feeders["train"], classes, rr)
         train_x, _ = windows(feeders["train"], tx, S, rr)
         train_y, _ = windows(feeders["train"], ty, S, rr)
-        e_tx, e_ty = emb(train_x), emb(train_y)
+        e_tx, e_ty = emb_real(train_x), emb_real(train_y)
         if held_out:
             hx, hy = split_takes(feeders["test"], classes, rr)
             held_x, _ = windows(feeders["test"], hx, S, rr)
             held_y, _ = windows(feeders["test"], hy, S, rr)
-            e_hx, e_hy = emb(held_x), emb(held_y)
+            e_hx, e_hy = emb_real(held_x), emb_real(held_y)
         # the real column of the non-FID rows: all of the split's takes (bootstrapped), so that
         # variety across takes counts as it does for generated samples (a half has one take a class)
         split = feeders["test"] if held_out else feeders["train"]
         everything = {c: rr.choice(np.flatnonzero(split.labels == c), size=int((split.labels == c).sum()), replace=True)
                       for c in classes}
         probe, probe_labels = windows(split, everything, S, rr)
-        e_probe = emb(probe)
+        e_probe = emb_real(probe)
 
         g, real, copy, ratio = {}, {}, {}, {}
         for prefix, v in fids(e_gen, e_tx).items():
@@ -321,7 +375,7 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
         # every class the training split has, generated vs all training takes (labelled apart)
         train_all, train_all_labels = windows(feeders["train"], {c: np.flatnonzero(feeders["train"].labels == c)
                                                                  for c in all_classes}, S, rr)
-        e_train_all = emb(train_all)
+        e_train_all = emb_real(train_all)
         acc_all, _ = accuracy(e_gen_all, class_ids, C)
         rows["all_generated"].append({"fid_train": fids(e_gen_all, e_train_all)[""], "accuracy": acc_all,
                                       "diversity": metrics.diversity(e_gen_all["features"], rr, cfg.diversity_pairs),
@@ -334,6 +388,9 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
         head = rows["generated"][-1].get("fid_heldout", rows["generated"][-1]["fid_train"])
         bar.set_postfix(fid=f"{head:.2f}")
     bar.close()
+    if cache and progress:
+        print(f"[evaluate] real windows' features: {cache.hits} sets from {cache.folder}, {cache.misses} scored",
+              file=sys.stderr)
 
     def class_means(rs):
         a = np.array(rs)
@@ -516,6 +573,10 @@ def main(argv=None):
     p.add_argument("--smooth-limbs", type=float, default=0.0, metavar="SIGMA",
                    help="a .pt checkpoint: the same for the limb directions")
     p.add_argument("--device", default="cpu", help="recognizer device")
+    p.add_argument("--cache-dir", default=str(default_cache_dir()),
+                   help="where the real windows' features are kept between evaluations (same results; "
+                        "~40 MB a round)")
+    p.add_argument("--no-cache", action="store_true", help="score the real windows again, keep nothing")
     a = p.parse_args(argv)
     smoothing = {k: v for k, v in (("smooth_root", a.smooth_root), ("smooth_limbs", a.smooth_limbs)) if v}
     if smoothing and Path(a.model).suffix == ".onnx":
@@ -529,7 +590,8 @@ def main(argv=None):
     cfg = EvalConfig(samples_per_class=a.samples_per_class, repeats=a.repeats,
                      batch_size=a.batch_size, classes=a.classes, seed=a.seed)
     results = evaluate(sampler, dataset, recognizer, cfg, transfer=bool(a.transfer),
-                       recognizer_dataset=rec_dataset.name if a.transfer else None)
+                       recognizer_dataset=rec_dataset.name if a.transfer else None,
+                       cache_dir=None if a.no_cache else a.cache_dir)
     results["recognizer"]["path"] = str(a.recognizer)
     results["model"] = str(a.model)
     if smoothing:

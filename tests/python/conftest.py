@@ -57,3 +57,9 @@ def make_dataset(path, persons=1, num_classes=2, takes_per_class=3, frames=90, s
 @pytest.fixture
 def tiny_dataset(tmp_path):
     return lambda **kw: make_dataset(tmp_path / f"tiny-{len(list(tmp_path.iterdir()))}.npz", **kw)
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path_factory, monkeypatch):
+    """Caches the code keeps under ~/.cache (evaluation features) go to a test folder instead."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("xdg-cache")))

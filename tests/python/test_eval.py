@@ -2,6 +2,7 @@
 
 Small and single-threaded: the machine is shared with training runs.
 """
+import copy
 import json
 
 import numpy as np
@@ -574,3 +575,28 @@ def test_all_classes_rule_keeps_classes_that_have_two_halves():
     feeders = {"train": F([0, 0, 1, 2, 2, 2]), "test": F([0, 0, 2])}
     assert ev.protocol_classes(feeders, 3, "all").tolist() == [0, 2]
     assert ev.protocol_classes(feeders, 3, "held-out").tolist() == [0]
+
+
+def test_embedding_cache_gives_the_same_results_and_only_real_features(rec1, data1, tmp_path):
+    """The cache must change nothing but the time: a second evaluation reads every real set from
+    it, results equal to the uncached run; generated samples are never cached (they differ per
+    model); an entry cut short is scored again; another recognizer's features are not reused."""
+    rec, _ = rec1
+    cfg = ev.EvalConfig(samples_per_class=8, repeats=2, batch_size=24)
+    plain = ev.evaluate(FakeSampler(1, data1.limb_lengths), data1, rec, cfg, progress=False)
+    first = ev.evaluate(FakeSampler(1, data1.limb_lengths), data1, rec, cfg, progress=False, cache_dir=tmp_path)
+    entries = sorted(tmp_path.glob("*.npz"))
+    assert len(entries) == 2 * 6  # per round: training X', Y', held-out X, Y, probe, all training takes
+    second = ev.evaluate(FakeSampler(1, data1.limb_lengths, broken=True), data1, rec, cfg, progress=False,
+                         cache_dir=tmp_path)
+    assert sorted(tmp_path.glob("*.npz")) == entries  # nothing new: the generated motion is not kept
+    assert first["generated"] == plain["generated"] and first["real"] == plain["real"]
+    assert second["real"] == plain["real"]
+    assert second["generated"]["accuracy"]["mean"] < 0.5  # its own samples were scored
+    entries[0].write_bytes(entries[0].read_bytes()[:100])
+    again = ev.evaluate(FakeSampler(1, data1.limb_lengths), data1, rec, cfg, progress=False, cache_dir=tmp_path)
+    assert again["real"] == plain["real"]
+    other = copy.deepcopy(rec)
+    with torch.no_grad():
+        next(other.nets["concat"].parameters()).add_(1.0)
+    assert ev.EmbeddingCache(tmp_path, other).fingerprint != ev.EmbeddingCache(tmp_path, rec).fingerprint
