@@ -24,6 +24,8 @@ Rows (generated | reference, each reference named for what it is):
                 frame in the first and last 3 steps / the same in the middles (real: ~1.0)
   edge_worst_ratio the worst such jump at the ends / the middles' 95th percentile (a maximum,
                 so read it against the real windows' value, same count)
+  edge_jump_share  the share of those clips whose worst end jump exceeds 1.5x the 95th
+                percentile of the clip's own middle (the same test clip by clip; real: 0-5 %)
   ratio         generated / floor per round, for each FID
 Intervals: the 2.5-97.5 percentile range of the per-round values, i.e. what a value varies by
 when the noise, the crops AND the held-out / training takes are redrawn. They do not cover the
@@ -85,6 +87,7 @@ METRICS = {
     "partner_distance": "partner dist. (m)",
     "edge_step_ratio": "clip-end jumps (p95)",
     "edge_worst_ratio": "clip-end worst jump",
+    "edge_jump_share": "clips jumping at the ends",
 }
 
 REFERENCE_NAMES = {
@@ -367,6 +370,7 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
             clips = joints[first_per_class(labels, cfg.edge_clips_per_class)]
             d["edge_step_ratio"] = metrics.edge_step_ratio(clips)
             d["edge_worst_ratio"] = metrics.edge_worst_ratio(clips)
+            d["edge_jump_share"] = metrics.edge_jump_share(clips)
         rows["generated"].append(g)
         rows["real"].append(real)
         rows["copy"].append(copy)

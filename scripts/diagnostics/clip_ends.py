@@ -5,7 +5,8 @@ largest joint jump at the clip ends (first and last 3 steps) against the middle'
 
 Prints, per model: the 95th-percentile ratio ends / middle (real motion ~1.0), the worst end jump
 over the middle's 95th percentile (a maximum: read it against real windows of the same count),
-the middle's 95th percentile itself (so a model cannot look smooth at the ends by jerking
+the share of clips whose ends jump > 1.5x their own middle's 95th percentile (real windows
+0-5 %), the middle's 95th percentile itself (so a model cannot look smooth at the ends by jerking
 everywhere), and the class whose ends jump most.
 """
 import argparse
@@ -13,7 +14,7 @@ import json
 
 import numpy as np
 
-from actformer.metrics import edge_step_ratio, edge_steps, edge_worst_ratio
+from actformer.metrics import edge_jump_share, edge_step_ratio, edge_steps, edge_worst_ratio
 from actformer.noise import seeded_noise
 from actformer.sampling import load_sampler
 
@@ -31,6 +32,7 @@ def clip_end_stats(path, seeds=8, smooth_root=0.0):
     worst = max(per_class, key=per_class.get)
     return {"model": str(path), "clips": int(len(joints)), "edge_step_ratio": round(edge_step_ratio(joints), 3),
             "edge_worst_ratio": round(edge_worst_ratio(joints), 3),
+            "edge_jump_share": round(edge_jump_share(joints), 3),
             "middle_p95_m_per_frame": round(float(np.percentile(middle, 95)), 4),
             "worst_class": [worst, per_class[worst]]}
 

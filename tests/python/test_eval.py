@@ -600,3 +600,22 @@ def test_embedding_cache_gives_the_same_results_and_only_real_features(rec1, dat
     with torch.no_grad():
         next(other.nets["concat"].parameters()).add_(1.0)
     assert ev.EmbeddingCache(tmp_path, other).fingerprint != ev.EmbeddingCache(tmp_path, rec).fingerprint
+
+
+def test_edge_jump_share_holds_each_clip_to_its_own_middle():
+    """A clip that pops at its last frame counts; a fast clip that is equally fast throughout does
+    not (the worst jump over all clips would flag it against the slow ones); nothing counts for
+    smooth motion."""
+    t = np.arange(60, dtype=np.float64)
+    pose = np.repeat(np.linspace(0, 1, 25)[:, None], 3, axis=1)  # (25, 3)
+    def clip(speed, pop=0.0):
+        j = pose[None] + (speed * np.sin(t / 9.0))[:, None, None]  # (60, 25, 3)
+        j[-1] += pop
+        return j[None]  # (1 person, 60, 25, 3)
+    slow, fast, popping = clip(0.1), clip(2.0), clip(0.1, pop=0.5)
+    mostly_slow = np.stack([slow] * 30 + [fast])
+    assert metrics.edge_jump_share(mostly_slow) == 0.0
+    assert metrics.edge_worst_ratio(mostly_slow) > 1.5  # the pooled maximum flags the fast clip
+    assert metrics.edge_jump_share(np.stack([slow, fast, popping, slow])) == 0.25
+    with pytest.raises(ValueError, match="joints must be"):
+        metrics.edge_jump_share(np.zeros((2, 1, 8, 25, 3)))
