@@ -33,15 +33,35 @@ def short_reference(name):
     return name.split(":")[0]
 
 
+def networks_text(nets, lineage):
+    """What the networks were, from the metadata's fields (issue 11's five points), not from one flag;
+    a model exported before the fields existed had the legacy networks."""
+    official = {"d_spectral_norm": "layer", "d_flow": "backward", "d_final_pad": 1, "g_final_norm_sn": True,
+                "init": "paper"}
+    if all(nets.get(k) == v for k, v in official.items()):
+        text = "the official code's networks"
+    elif not nets or (nets.get("d_flow") == "forward" and nets.get("d_final_pad") == 0):  # none: exported before the option
+        text = ("this project's first (legacy) networks: per-joint spectral norm in D, forward motion flow, "
+                "unpadded final conv (issue 11)")
+    else:
+        parts = [("whole-layer" if nets.get("d_spectral_norm") == "layer" else "per-joint") + " spectral norm in D",
+                 ("the official" if nets.get("d_flow") == "backward" else "forward") + " motion flow",
+                 ("padded" if nets.get("d_final_pad") else "unpadded") + " final conv",
+                 ("the official" if nets.get("init") == "paper" else "PyTorch's") + " initialisation",
+                 ("a" if nets.get("g_final_norm_sn") else "no") + " spectral norm on G's final LayerNorm"]
+        text = "networks that mix the two: " + ", ".join(parts) + " (issue 11)"
+    for src in lineage:
+        text += f", fine-tuned from the {src['step']:,}-step model" + (
+            " with the legacy networks" if (src.get("networks") or {}).get("d_flow") == "forward" else "")
+    return text
+
+
 def section(model_id):
     res = json.loads((ROOT / "docs" / "results" / f"{model_id}.json").read_text())
     meta = json.loads((ROOT / "public" / "models" / f"{model_id}.json").read_text())
     tr = meta["training"]
     p = res["protocol"]
-    nets = tr.get("networks") or {}
-    net_text = ("the official code's networks" if nets.get("init") == "paper" else
-                "this project's first (legacy) networks: per-joint spectral norm in D, forward motion flow, "
-                "unpadded final conv (issue 11)")
+    net_text = networks_text(tr.get("networks") or {}, tr.get("finetuned_from") or [])
     lines = [f"### `{model_id}` — {meta['title']}", "",
              f"{meta['persons']} person{'s' if meta['persons'] > 1 else ''}, {len(meta['classes'])} class{'es' if len(meta['classes']) > 1 else ''}, {meta['frames']} frames at {meta['fps']} fps. "
              f"Trained {tr['steps']:,} generator steps ({tr['steps'] * 4:,} discriminator steps, batch 64) in "

@@ -119,16 +119,21 @@ def layout(num_classes, max_rows=MAX_ROWS):
     return cols, math.ceil(num_classes / cols)
 
 
-def render_report(sampler, out, seed=0, n_frames=6, title=None, azimuth=20.0, dpi=110):
-    """Write the class-by-frame PNG; returns {"columns", "rows", "frames", "size_px"}."""
+def render_report(sampler, out, seed=0, n_frames=6, title=None, azimuth=20.0, dpi=110, seeds=1):
+    """Write the class-by-frame PNG; returns {"columns", "rows", "frames", "size_px"}. With `seeds`
+    > 1 every class gets a row per seed (seed, seed + 1, ...): for a one-class model one seed would
+    be one sample, whichever it happens to be."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    joints = sample_classes(sampler, seed)  # (C, P, T, 25, 3)
+    names = [c.get("label") or c.get("name") for c in sampler.meta["classes"]]
+    per_seed = [sample_classes(sampler, seed + k) for k in range(seeds)]  # each (C, P, T, 25, 3)
+    joints = np.stack(per_seed, axis=1).reshape(-1, *per_seed[0].shape[1:])  # class-major rows
+    labels = [f"{names[c]}" + (f", seed {seed + k}" if seeds > 1 else "") for c in range(len(names)) for k in range(seeds)]
+    ids = [c for c in range(len(names)) for _ in range(seeds)]
     C, P, T = joints.shape[:3]
     frames = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int))
-    labels = [c.get("label") or c.get("name") for c in sampler.meta["classes"]]
     cols, rows = layout(C)
     n = len(frames)
     col_w = n * PANEL_W
@@ -141,7 +146,8 @@ def render_report(sampler, out, seed=0, n_frames=6, title=None, azimuth=20.0, dp
     any_tracked = any(r[3] for r in rows_view)
     meta = sampler.meta
     head = title or meta.get("title") or meta.get("id") or "model"
-    sub = (f"seed {seed}, frames {', '.join(map(str, frames))} of {T} ({meta.get('fps', 30)} fps); one camera "
+    seed_text = f"seed {seed}" if seeds == 1 else f"seeds {seed}-{seed + seeds - 1}"
+    sub = (f"{seed_text}, frames {', '.join(map(str, frames))} of {T} ({meta.get('fps', 30)} fps); one camera "
            f"per row, ground at y = 0, ticks every {GROUND_TICK_M:g} m"
            + ("; the camera follows travelling persons" if any_tracked else ""))
     sub = textwrap.wrap(sub, width=max(40, int(fig_w * 15)))  # about 15 characters an inch at 8 pt
@@ -160,7 +166,7 @@ def render_report(sampler, out, seed=0, n_frames=6, title=None, azimuth=20.0, dp
         col, row = divmod(c, rows)
         x0 = MARGIN + col * (col_w + COL_GAP)
         y0 = fig_h - header - (row + 1) * row_h  # bottom of this row's panels, inches
-        fig.text(x0 / fig_w, (y0 + PANEL_H + 0.05) / fig_h, f"{c}  {labels[c]}", fontsize=9,
+        fig.text(x0 / fig_w, (y0 + PANEL_H + 0.05) / fig_h, f"{ids[c]}  {labels[c]}", fontsize=9,
                  ha="left", va="bottom", weight="bold", color="0.15")
         for k in range(n):
             ax = fig.add_axes([(x0 + k * PANEL_W) / fig_w, y0 / fig_h, PANEL_W / fig_w, PANEL_H / fig_h])
@@ -222,14 +228,20 @@ def main(argv=None):
     p.add_argument("--azimuth", type=float, default=20.0,
                    help="camera turn (degrees) away from the row's least-spread view direction")
     p.add_argument("--title", help="figure title (default: the model's title)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="rows per class, seeds --seed, --seed + 1, ... (default: 4 for a one-class model, else 1)")
     p.add_argument("--gif", nargs="?", const="", default=None, metavar="PATH",
                    help="also write an animated GIF of the first class (default PATH: --out with .gif)")
     a = p.parse_args(argv)
     if not 0 <= a.seed < 2**32:
         p.error("--seed must be a uint32")
+    if a.seeds is not None and not 1 <= a.seeds <= 16:
+        p.error("--seeds must be 1 to 16")
     sampler = _load_sampler(a.model)
-    info = render_report(sampler, a.out, seed=a.seed, n_frames=a.frames, title=a.title, azimuth=a.azimuth)
-    print(f"wrote {a.out} ({info['size_px'][0]}x{info['size_px'][1]} px, {sampler.num_classes} classes in "
+    seeds = a.seeds or (4 if sampler.num_classes == 1 else 1)
+    info = render_report(sampler, a.out, seed=a.seed, n_frames=a.frames, title=a.title, azimuth=a.azimuth,
+                         seeds=seeds)
+    print(f"wrote {a.out} ({info['size_px'][0]}x{info['size_px'][1]} px, {sampler.num_classes} classes x {seeds} seed(s) in "
           f"{info['columns']} column(s), frames {info['frames']})")
     if a.gif is not None:
         gif = a.gif or str(Path(a.out).with_suffix(".gif"))

@@ -1,4 +1,5 @@
 """The README picture: python -m actformer.report on an exported ONNX model, and its layout."""
+from pathlib import Path
 import numpy as np
 import pytest
 import torch
@@ -112,3 +113,54 @@ def test_camera_looks_across_the_motion_and_follows_long_walks():
     assert ylim[0] < 0 and (xlims[0][1] - xlims[0][0]) / (ylim[1] - ylim[0]) == pytest.approx(R.PANEL_W / R.PANEL_H)
     xlims, _, tracked = R.view(screen[:, :1].repeat(60, axis=1))
     assert not tracked and len(set(xlims)) == 1
+
+
+def _results_table():
+    import importlib.util
+    path = Path(__file__).resolve().parents[2] / "scripts" / "results_table.py"
+    spec = importlib.util.spec_from_file_location("results_table", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_results_table_names_the_networks_from_their_fields():
+    """The README's sentence on the networks follows the metadata's five fields: a fine-tune that
+    mixes the two forms must not be called legacy (or official), and says what it came from."""
+    rt = _results_table()
+    official = {"d_spectral_norm": "layer", "d_flow": "backward", "d_final_pad": 1, "g_final_norm_sn": True,
+                "init": "paper"}
+    legacy = {"d_spectral_norm": "joint", "d_flow": "forward", "d_final_pad": 0, "g_final_norm_sn": False,
+              "init": "torch"}
+    mixed = dict(legacy, d_flow="backward", d_final_pad=1)
+    assert rt.networks_text(official, []) == "the official code's networks"
+    assert "legacy" in rt.networks_text(legacy, []) and "legacy" in rt.networks_text({}, [])
+    text = rt.networks_text(mixed, [{"step": 6875, "networks": legacy}])
+    assert "per-joint spectral norm" in text and "the official motion flow" in text and "padded final conv" in text
+    assert text.endswith("fine-tuned from the 6,875-step model with the legacy networks")
+
+
+class OneClassCouple(WalkingCouples):
+    """One class; each seed's noise moves the couple to its own place (so rows differ by seed)."""
+    num_classes = 1
+    class_names = ["salsa"]
+    meta = {"title": "couple", "fps": 30, "classes": [{"index": 0, "name": "salsa", "label": "Salsa"}]}
+
+    def __call__(self, class_id, noise):
+        out = super().__call__(class_id, noise)
+        return out + np.asarray(noise, np.float32)[:, 0, 0][:, None, None, None, None]
+
+
+def test_one_class_model_shows_a_row_per_seed(tmp_path, monkeypatch, capsys):
+    """One seed of a one-class model is one sample: the CLI's default shows four seeds, each row
+    that seed's sample (the app's noise), labelled with it."""
+    s = OneClassCouple()
+    monkeypatch.setattr(R, "_load_sampler", lambda path: s)
+    info = R.main(["--model", "x.onnx", "--out", str(tmp_path / "c.png"), "--seed", "5"])
+    assert (info["columns"], info["rows"]) == (1, 4)
+    assert "1 classes x 4 seed(s)" in capsys.readouterr().out
+    rows = [R.sample_classes(s, seed)[0] for seed in (5, 6, 7, 8)]
+    assert all(not np.allclose(rows[0], r) for r in rows[1:])
+    assert R.main(["--model", "x.onnx", "--out", str(tmp_path / "d.png"), "--seeds", "2"])["rows"] == 2
+    with pytest.raises(SystemExit):
+        R.main(["--model", "x.onnx", "--out", str(tmp_path / "e.png"), "--seeds", "0"])
