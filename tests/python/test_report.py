@@ -1,5 +1,6 @@
 """The README picture: python -m actformer.report on an exported ONNX model, and its layout."""
 from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
