@@ -10,6 +10,8 @@ import re
 import sys
 from pathlib import Path
 
+from actformer.config import LEGACY_NETWORKS, ModelConfig
+
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = [("fid_heldout", "FID vs held-out takes ↓"), ("fid_train", "FID vs training takes ↓"),
         ("fid_agg_heldout", "aggregate FID vs held-out ↓"), ("accuracy", "accuracy ↑"),
@@ -36,11 +38,11 @@ def short_reference(name):
 def networks_text(nets, lineage):
     """What the networks were, from the metadata's fields (issue 11's five points), not from one flag;
     a model exported before the fields existed had the legacy networks."""
-    official = {"d_spectral_norm": "layer", "d_flow": "backward", "d_final_pad": 1, "g_final_norm_sn": True,
-                "init": "paper"}
+    official = {k: getattr(ModelConfig(), k) for k in LEGACY_NETWORKS}  # the configs' defaults
+    is_legacy = lambda n: not n or all(n.get(k) == v for k, v in LEGACY_NETWORKS.items())  # none: exported before the fields
     if all(nets.get(k) == v for k, v in official.items()):
         text = "the official code's networks"
-    elif not nets or (nets.get("d_flow") == "forward" and nets.get("d_final_pad") == 0):  # none: exported before the option
+    elif is_legacy(nets):
         text = ("this project's first (legacy) networks: per-joint spectral norm in D, forward motion flow, "
                 "unpadded final conv (issue 11)")
     else:
@@ -52,7 +54,7 @@ def networks_text(nets, lineage):
         text = "networks that mix the two: " + ", ".join(parts) + " (issue 11)"
     for src in lineage:
         text += f", fine-tuned from the {src['step']:,}-step model" + (
-            " with the legacy networks" if (src.get("networks") or {}).get("d_flow") == "forward" else "")
+            " with the legacy networks" if is_legacy(src.get("networks")) else "")
     return text
 
 

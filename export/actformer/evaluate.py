@@ -140,7 +140,9 @@ class EmbeddingCache:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         h = hashlib.sha256(f"{type(extractor).__name__} torch {torch.__version__}".encode())
-        nets = getattr(getattr(extractor, "recognizer", extractor), "nets", {})
+        nets = getattr(getattr(extractor, "recognizer", extractor), "nets", None)
+        if not nets:  # keyed on the type alone, another extractor's features could be served
+            raise TypeError(f"{type(extractor).__name__}: the cache needs an extractor with recognizer nets to key on")
         for name in sorted(nets):
             for key, value in nets[name].state_dict().items():
                 h.update(f"{name}.{key}".encode())

@@ -155,10 +155,5 @@ def edge_jump_share(joints, limit=1.5, edge=3):
     that clip's own middle: issue 11's statistic read clip by clip. A share, so unlike the worst
     jump over all clips it does not grow with their number, and a fast clip (a dash) is held to
     its own middle, not to a slow clip's. Real windows: 0-5 % (bandai-1p and cmu-2p, 8 draws of 128)."""
-    j = np.asarray(joints, np.float64)
-    if j.ndim != 5 or j.shape[2] < 2 * edge + 3:
-        raise ValueError(f"joints must be (N, P, T > {2 * edge + 2}, 25, 3), got {j.shape}")
-    steps = np.linalg.norm(np.diff(j, axis=2), axis=-1).max(axis=(1, 3))  # (N, T-1)
-    ends = np.maximum(steps[:, :edge].max(1), steps[:, -edge:].max(1))
-    middle = np.percentile(steps[:, edge:-edge], 95, axis=1)
-    return float(np.mean(ends > limit * np.maximum(middle, 1e-9)))
+    ends, middle = edge_steps(joints, edge)  # per clip: (N, 2 * edge), (N, T - 1 - 2 * edge)
+    return float(np.mean(ends.max(axis=1) > limit * np.maximum(np.percentile(middle, 95, axis=1), 1e-9)))

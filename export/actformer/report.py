@@ -130,8 +130,7 @@ def render_report(sampler, out, seed=0, n_frames=6, title=None, azimuth=20.0, dp
     names = [c.get("label") or c.get("name") for c in sampler.meta["classes"]]
     per_seed = [sample_classes(sampler, seed + k) for k in range(seeds)]  # each (C, P, T, 25, 3)
     joints = np.stack(per_seed, axis=1).reshape(-1, *per_seed[0].shape[1:])  # class-major rows
-    labels = [f"{names[c]}" + (f", seed {seed + k}" if seeds > 1 else "") for c in range(len(names)) for k in range(seeds)]
-    ids = [c for c in range(len(names)) for _ in range(seeds)]
+    labels = [names[c] + (f", seed {seed + k}" if seeds > 1 else "") for c in range(len(names)) for k in range(seeds)]
     C, P, T = joints.shape[:3]
     frames = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int))
     cols, rows = layout(C)
@@ -166,7 +165,7 @@ def render_report(sampler, out, seed=0, n_frames=6, title=None, azimuth=20.0, dp
         col, row = divmod(c, rows)
         x0 = MARGIN + col * (col_w + COL_GAP)
         y0 = fig_h - header - (row + 1) * row_h  # bottom of this row's panels, inches
-        fig.text(x0 / fig_w, (y0 + PANEL_H + 0.05) / fig_h, f"{ids[c]}  {labels[c]}", fontsize=9,
+        fig.text(x0 / fig_w, (y0 + PANEL_H + 0.05) / fig_h, f"{c // seeds}  {labels[c]}", fontsize=9,
                  ha="left", va="bottom", weight="bold", color="0.15")
         for k in range(n):
             ax = fig.add_axes([(x0 + k * PANEL_W) / fig_w, y0 / fig_h, PANEL_W / fig_w, PANEL_H / fig_h])
