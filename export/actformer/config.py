@@ -75,6 +75,9 @@ class TrainConfig:
     scene_mirror: float = 0.0
     scene_rotate: float = 0.0
     scene_speed: float = 0.0
+    # R1 gradient penalty on real windows (gamma/2 E|grad_x D(x)|^2, Mescheder et al. 2018),
+    # applied lazily once per cycle. 0 = the paper's training. Against D oscillation on small data.
+    r1: float = 0.0
     checkpoint_every: int = 200  # cycles
     seed: int = 0
     threads: int = 0            # 0 = torch default
@@ -141,6 +144,7 @@ def validate(cfg: Config):
         (0 <= t.scene_mirror <= 1, "train.scene_mirror must be a probability in [0, 1]"),
         (0 <= t.scene_rotate <= 180, "train.scene_rotate must be in [0, 180] degrees"),
         (0 <= t.scene_speed < 0.5, "train.scene_speed must be a fraction in [0, 0.5)"),
+        (t.r1 >= 0, "train.r1 must be >= 0 (0 = off)"),
         (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),
     ]
     for ok, msg in checks:

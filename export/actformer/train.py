@@ -86,6 +86,13 @@ def augment(x, persons, p, gen):
     return torch.stack([rx, vy, rz], 2).reshape(x.shape)
 
 
+def r1_penalty(d_real, x_real):
+    """E |grad_x D(x)|^2 over real inputs x (which must require grad): the R1 gradient penalty,
+    kept in the graph so that the discriminator's update descends it."""
+    (grad,) = torch.autograd.grad(d_real.sum(), x_real, create_graph=True)
+    return grad.float().square().flatten(1).sum(1).mean()
+
+
 @torch.no_grad()
 def update_ema(ema: Generator, gen: Generator, decay: float):
     eff = effective_state(gen)
@@ -146,6 +153,8 @@ class Trainer:
             self.G_ema.eval().requires_grad_(False)
         self.G_train, self.D_train = self.G, self.D
         if world_size > 1:
+            if t.r1 > 0:  # DDP does not support the double backward that R1 needs
+                raise ConfigError("train.r1 (--r1) needs a single process: DistributedDataParallel cannot take R1's double backward")
             from torch.nn.parallel import DistributedDataParallel as DDP
             ids = [self.device.index] if self.device.type == "cuda" else None
             self.G_train = DDP(self.G, device_ids=ids)
@@ -181,9 +190,14 @@ class Trainer:
     def cycle(self):
         t, b = self.cfg.train, self.cfg.train.batch_size
         d_stats = []
-        for _ in range(t.d_steps):
+        r1_values = []
+        for i in range(t.d_steps):
             x_real, y_real = self.feeder.sample_batch(b, self.np_rng)
             x_real, y_real = x_real.to(self.device), y_real.to(self.device)
+            # R1 (Mescheder et al. 2018), lazily: on the cycle's last D step only, weighted by
+            # d_steps so that its average strength is gamma (StyleGAN2's lazy regularisation).
+            r1_now = t.r1 > 0 and i == t.d_steps - 1
+            x_real.requires_grad_(r1_now)
             y_fake = self._fake_labels(b)
             with torch.no_grad(), self.autocast:  # batch-64 G calls: faster on CPU than one of 256
                 fake = motion_to_channels(self.G_train(y_fake, self._noise(b))).float()
@@ -192,8 +206,13 @@ class Trainer:
                 logits = self.D_train(x_d, torch.cat([y_real, y_fake])).float()
             d_real, d_fake = logits[:b], logits[b:]
             loss_d = F.relu(1.0 - d_real).mean() + F.relu(1.0 + d_fake).mean()
+            loss = loss_d
+            if r1_now:
+                r1 = r1_penalty(d_real, x_real)
+                loss = loss_d + 0.5 * t.r1 * t.d_steps * r1
+                r1_values.append(r1.item())
             self.opt_d.zero_grad(set_to_none=True)
-            loss_d.backward()
+            loss.backward()
             self.opt_d.step()
             d_stats.append((loss_d.item(), d_real.mean().item(), d_fake.mean().item()))
         # Generator step: D is used without DDP and without parameter grads (it is not updated).
@@ -214,7 +233,10 @@ class Trainer:
         if not all(math.isfinite(v) for v in (ld, lg, dr, df)):
             raise DivergenceError(f"step {self.step}: non-finite loss (loss_d={ld}, loss_g={lg}); "
                                   f"training stopped, the last good checkpoint in {self.out_dir} is kept")
-        return {"step": self.step, "loss_d": ld, "loss_g": lg, "d_real": dr, "d_fake": df}
+        stats = {"step": self.step, "loss_d": ld, "loss_g": lg, "d_real": dr, "d_fake": df}
+        if r1_values:
+            stats["r1"] = r1_values[0]   # E|grad_x D(x_real)|^2, before the gamma weight
+        return stats
 
     # --- checkpoints ------------------------------------------------------------------------------
     def state(self):
@@ -312,7 +334,9 @@ class Trainer:
             return
         def write_csv(tmp):
             with open(tmp, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(self.history[0]))
+                # a resumed run may log a column its start did not (r1 switched on): union of keys
+                fields = list(dict.fromkeys(k for h in self.history for k in h))
+                w = csv.DictWriter(f, fieldnames=fields, restval="")
                 w.writeheader()
                 w.writerows(self.history)
         atomic_write(self.out_dir / "log.csv", write_csv)
@@ -374,6 +398,7 @@ def parse_args(argv=None):
     ap.add_argument("--scene-speed", type=float, help="change real scenes' playback speed by up to this fraction (0.15)")
     ap.add_argument("--lr-g", type=float, help="generator learning rate (the paper: 2e-4)")
     ap.add_argument("--lr-d", type=float, help="discriminator learning rate (the paper: 2e-4)")
+    ap.add_argument("--r1", type=float, help="R1 gradient penalty weight gamma on real windows (0 = off, the paper)")
     ap.add_argument("--d-steps", type=int, help="discriminator steps per generator step (the paper: 4)")
     ap.add_argument("--networks", choices=["paper", "legacy"],
                     help="paper: the official code's networks (the configs' default); legacy: this project's first "
@@ -447,7 +472,7 @@ def main(argv=None):
     # command-line settings win over the config, also over a resumed checkpoint's
     for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
                        ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment),
-                       ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("scene_mirror", args.scene_mirror),
+                       ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:
             setattr(cfg.train, key, value)

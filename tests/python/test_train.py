@@ -304,3 +304,38 @@ def test_finetune_to_legacy_discriminator_keeps_the_generator_form(tiny_dataset,
     m = from_checkpoint_dict(T.load_checkpoint(tmp_path / "ft" / "last.pt")["config"]).model
     assert (m.d_spectral_norm, m.d_flow, m.d_final_pad) == tuple(LEGACY_NETWORKS[k] for k in ("d_spectral_norm", "d_flow", "d_final_pad"))
     assert (m.g_final_norm_sn, m.init) == (True, "paper")
+
+
+def test_r1_penalty_is_the_squared_input_gradient_and_descends_it():
+    # a linear critic D(x) = <w, x>: grad_x D = w for every sample, so R1 = |w|^2 and d R1 / dw = 2w
+    w = torch.randn(3, 25, 4, requires_grad=True)
+    x = torch.randn(5, 3, 25, 4, requires_grad=True)
+    r1 = T.r1_penalty((x * w).flatten(1).sum(1), x)
+    assert torch.allclose(r1, w.detach().square().sum())
+    (g,) = torch.autograd.grad(r1, w)
+    assert torch.allclose(g, 2 * w.detach())
+
+
+def test_r1_smooths_the_discriminator_and_logs_on_resume(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=2)
+    runs = {}
+    for gamma in (0.0, 500.0):
+        cfg = from_dict({**SMALL, "data": str(data), "train": {**SMALL["train"], "r1": gamma, "d_steps": 2}})
+        tr = T.Trainer(cfg, load_dataset(data), tmp_path / f"run{gamma}")
+        for _ in range(6):
+            stats = tr.cycle()
+        x, _ = tr.feeder.sample_batch(16, np.random.default_rng(0))
+        x.requires_grad_(True)
+        labels = torch.zeros(16, dtype=torch.long)
+        runs[gamma] = (T.r1_penalty(tr.D(x, labels), x).item(), stats)
+    assert "r1" not in runs[0.0][1] and np.isfinite(runs[500.0][1]["r1"])
+    assert runs[500.0][0] < 0.5 * runs[0.0][0], runs        # the penalty flattened D around real data
+    # switched on at a resume: the log gains the column, earlier rows leave it empty
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--steps", "1", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    assert T.main(["--config", str(cfg), "--resume", "--steps", "2", "--r1", "1.0", "--out", str(tmp_path / "r"),
+                   "--no-progress"]) == 0
+    rows = (tmp_path / "r" / "log.csv").read_text().splitlines()
+    assert rows[0].endswith(",r1") and rows[1].endswith(",") and not rows[2].endswith(",")
+    with pytest.raises(T.ConfigError, match="r1"):
+        T.main(["--config", str(cfg), "--r1", "-1", "--steps", "1", "--out", str(tmp_path / "bad"), "--no-progress"])
