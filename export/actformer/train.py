@@ -53,6 +53,7 @@ from .discriminator import Discriminator
 from .generator import Generator, motion_to_channels
 from .layers import SpectralNorm
 from .paths import resolve_data_path
+from .transfer import check_transferable, single_to_multi_person
 
 RUNS_DIR = Path(os.environ.get("ACTFORMER_RUNS", Path.home() / ".cache" / "actformer" / "runs"))
 
@@ -314,6 +315,25 @@ class Trainer:
             "networks": {k: getattr(from_checkpoint_dict(ckpt["config"], where=f"{source}: config").model, k)
                          for k in LEGACY_NETWORKS}}]
 
+    def start_from_single_person(self, ckpt, source="checkpoint"):
+        """A transfer (transfer.py): the multi-person generator and its EMA start from a single-person
+        model's weights; the discriminator, optimisers and step count start afresh."""
+        src_cfg = from_checkpoint_dict(ckpt["config"], where=f"{source}: config")
+        check_transferable(src_cfg.model, self.cfg.model, source)
+        src_classes, dst_classes = list(ckpt["dataset"]["class_names"]), list(self.dataset.class_names)
+        person_init = self.G.pos_embed.detach()[:1, :, self.cfg.model.embed_dim // 2:].clone()
+        depth = self.cfg.model.depth
+        self.G.load_state_dict(single_to_multi_person(ckpt["G"], src_classes, self.G.state_dict(), dst_classes,
+                                                      depth, person_init))
+        if self.G_ema is not None:
+            src_ema = ckpt.get("G_ema") or effective_state(generator_from_checkpoint(ckpt, use_ema=False)[0])
+            self.G_ema.load_state_dict(single_to_multi_person(src_ema, src_classes, effective_state(self.G), dst_classes,
+                                                              depth, person_init))
+        self.lineage = list(ckpt.get("lineage", [])) + [{
+            "source": str(source), "step": int(ckpt["step"]), "transfer": "single-person generator",
+            "dataset": ckpt["dataset"].get("name"),
+            "networks": {k: getattr(src_cfg.model, k) for k in LEGACY_NETWORKS}}]
+
     def save(self, path=None):
         if self.rank != 0:
             return None
@@ -412,6 +432,9 @@ def parse_args(argv=None):
     ap.add_argument("--finetune-from", metavar="CKPT",
                     help="start a new run from CKPT's weights (fresh optimisers and random streams, the step count goes on); "
                          "with --networks the discriminator takes that form, the generator keeps CKPT's")
+    ap.add_argument("--transfer-from", metavar="CKPT",
+                    help="with --config of a multi-person model: start its generator from a single-person "
+                         "model's weights (T-Formers and the rest; fresh I-Formers and discriminator; transfer.py)")
     ap.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--minutes", type=float, default=None,
@@ -453,6 +476,9 @@ def main(argv=None):
         raise ConfigError("--config is needed (a packaged config name or a YAML file) unless --resume CKPT or --finetune-from CKPT gives it")
     if args.finetune_from and args.resume:
         raise ConfigError("--finetune-from starts a new run from a checkpoint's weights and --resume continues a run: give one")
+    if args.transfer_from and (args.resume or args.finetune_from or not args.config):
+        raise ConfigError("--transfer-from starts a new multi-person run: it needs --config (the target) and "
+                          "neither --resume nor --finetune-from")
     if args.finetune_from:
         base_ckpt = load_checkpoint(args.finetune_from)
         cfg = from_checkpoint_dict(base_ckpt["config"], where=f"{args.finetune_from}: config")
@@ -461,6 +487,11 @@ def main(argv=None):
         cfg = from_checkpoint_dict(resume_ckpt["config"], where=f"{args.resume}: config")
     else:
         cfg = load_config(args.config)
+    transfer_ckpt = load_checkpoint(args.transfer_from) if args.transfer_from else None
+    if transfer_ckpt is not None:
+        # the generator's form is the source's (its weights were trained so); the discriminator's the config's
+        src_model = from_checkpoint_dict(transfer_ckpt["config"], where=f"{args.transfer_from}: config").model
+        cfg.model.g_final_norm_sn = src_model.g_final_norm_sn
     out_dir = out_dir or RUNS_DIR / cfg.name
     if args.resume == "auto":
         last = out_dir / "last.pt"
@@ -511,6 +542,8 @@ def main(argv=None):
         trainer.load_state(resume_ckpt, source=args.resume)
     elif base_ckpt is not None:
         trainer.start_from_weights(base_ckpt, source=args.finetune_from)
+    elif transfer_ckpt is not None:
+        trainer.start_from_single_person(transfer_ckpt, source=args.transfer_from)
     target = args.steps if args.steps is not None else total_cycles(cfg, trainer.feeder)
     if rank == 0:
         out_dir.mkdir(parents=True, exist_ok=True)

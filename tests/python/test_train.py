@@ -339,3 +339,48 @@ def test_r1_smooths_the_discriminator_and_logs_on_resume(tiny_dataset, tmp_path)
     assert rows[0].endswith(",r1") and rows[1].endswith(",") and not rows[2].endswith(",")
     with pytest.raises(T.ConfigError, match="r1"):
         T.main(["--config", str(cfg), "--r1", "-1", "--steps", "1", "--out", str(tmp_path / "bad"), "--no-progress"])
+
+
+def test_transfer_starts_each_person_as_the_single_person_model(tiny_dataset, tmp_path):
+    """--transfer-from: a two-person run starts from a one-person model. With its fresh I-Formers'
+    residual outputs zeroed and the persons' told-apart offsets removed, every person moves exactly
+    as the source model does; a new class starts at the mean of the source's class embeddings."""
+    from actformer.checkpoint import plain_generator
+    from actformer.config import from_checkpoint_dict
+    src_data, dst_data = tiny_dataset(persons=1), tiny_dataset(persons=2, num_classes=3)
+    def config(name, data, **model):
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(yaml.safe_dump({**SMALL, "data": str(data), "model": {**SMALL["model"], **model}}))
+        return str(path)
+    one, two = config("one", src_data, persons=1), config("two", dst_data, num_classes=3)
+    assert T.main(["--config", one, "--steps", "2", "--out", str(tmp_path / "src"), "--no-progress"]) == 0
+    src_path = str(tmp_path / "src" / "last.pt")
+    assert T.main(["--config", two, "--transfer-from", src_path, "--steps", "0", "--out", str(tmp_path / "tr"),
+                   "--no-progress"]) == 0
+    src, tr = T.load_checkpoint(src_path), T.load_checkpoint(tmp_path / "tr" / "last.pt")
+    assert tr["step"] == 0 and tr["lineage"][-1]["transfer"] == "single-person generator"
+    m1, m2 = from_checkpoint_dict(src["config"]).model, from_checkpoint_dict(tr["config"]).model
+    g1, g2 = plain_generator(m1).eval(), plain_generator(m2).eval()
+    g1.load_state_dict(src["G_ema"])
+    g2.load_state_dict(tr["G_ema"])
+    pos = g2.pos_embed.detach()
+    assert not torch.equal(pos[:, 0], pos[:, 1])                    # the persons are told apart
+    cls1 = g1.class_embed.weight.detach()
+    assert torch.allclose(g2.class_embed.weight[:2], cls1) and torch.allclose(g2.class_embed.weight[2], cls1.mean(0))
+    with torch.no_grad():
+        g2.pos_embed.copy_(g1.pos_embed.expand_as(pos))
+        for kind, block in zip(g2.block_kinds, g2.blocks):
+            for lin in (block.attn.proj, block.fc2) if kind == "I" else ():
+                lin.weight.zero_()
+                lin.bias.zero_()
+        noise, labels = torch.randn(3, m1.latent_size, m1.frames), torch.tensor([0, 1, 1])
+        a, b = g1(labels, noise), g2(labels, noise)
+    assert torch.allclose(b[:, 0], a[:, 0], atol=1e-5) and torch.allclose(b[:, 1], a[:, 0], atol=1e-5)
+    # it trains on from there, and bad sources are named
+    assert T.main(["--config", two, "--resume", "--steps", "1", "--out", str(tmp_path / "tr"), "--no-progress"]) == 0
+    with pytest.raises(T.ConfigError, match="single-person"):
+        T.main(["--config", two, "--transfer-from", str(tmp_path / "tr" / "last.pt"), "--out", str(tmp_path / "x"),
+                "--no-progress"])
+    with pytest.raises(T.ConfigError, match="embed_dim 32 vs 64"):
+        T.main(["--config", config("wide", dst_data, num_classes=3, embed_dim=64), "--transfer-from", src_path,
+                "--out", str(tmp_path / "y"), "--no-progress"])
