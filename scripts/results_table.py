@@ -53,6 +53,9 @@ def networks_text(nets, lineage):
                  ("a" if nets.get("g_final_norm_sn") else "no") + " spectral norm on G's final LayerNorm"]
         text = "networks that mix the two: " + ", ".join(parts) + " (issue 11)"
     for src in lineage:
+        if src.get("transfer"):   # train --transfer-from: a single-person model's generator
+            text += f", its generator started from the {src['step']:,}-step {src.get('dataset') or 'single-person'} model"
+            continue
         text += f", fine-tuned from the {src['step']:,}-step model" + (
             " with the legacy networks" if is_legacy(src.get("networks")) else "")
     return text

@@ -139,6 +139,9 @@ def test_results_table_names_the_networks_from_their_fields():
     text = rt.networks_text(mixed, [{"step": 6875, "networks": legacy}])
     assert "per-joint spectral norm" in text and "the official motion flow" in text and "padded final conv" in text
     assert text.endswith("fine-tuned from the 6,875-step model with the legacy networks")
+    text = rt.networks_text(mixed, [{"step": 8000, "networks": mixed, "transfer": "single-person generator",
+                                     "dataset": "bandai-1p"}])
+    assert text.endswith("its generator started from the 8,000-step bandai-1p model") and "fine-tuned" not in text
 
 
 class OneClassCouple(WalkingCouples):
