@@ -78,6 +78,9 @@ class TrainConfig:
     # R1 gradient penalty on real windows (gamma/2 E|grad_x D(x)|^2, Mescheder et al. 2018),
     # applied lazily once per cycle. 0 = the paper's training. Against D oscillation on small data.
     r1: float = 0.0
+    # The discriminator reads [clip, clip played backwards] (train.time_reflect), so that the clip's
+    # last frames, which it otherwise weighs ~20x less than the middle, are judged too. Off = the paper.
+    d_time_reflect: bool = False
     checkpoint_every: int = 200  # cycles
     seed: int = 0
     threads: int = 0            # 0 = torch default

@@ -94,6 +94,21 @@ def r1_penalty(d_real, x_real):
     return grad.float().square().flatten(1).sum(1).mean()
 
 
+def time_reflect(x, gen=None):
+    """[B, ..., T] -> [B, ..., 2T]: each clip beside itself played backwards, in a random order per
+    sample (clip first, or its reverse first; clip first for all without `gen`). The discriminator's
+    input gradient at a clip's first and last 3 frames is 0.3-0.5x its middle's (zero-padded strided
+    convolutions), and a trained one barely sees a jump there (docs/status.md); in the reflected clip
+    the ends sit in the middle. Invertible, and applied alike to real and generated clips, so the
+    distribution the generator is pushed towards is the same."""
+    forward_first = torch.cat([x, x.flip(-1)], -1)
+    if gen is None:
+        return forward_first
+    reverse_first = torch.cat([x.flip(-1), x], -1)
+    order = (torch.rand(x.shape[0], generator=gen) < 0.5).to(x.device).view(-1, *([1] * (x.dim() - 1)))
+    return torch.where(order, reverse_first, forward_first)
+
+
 @torch.no_grad()
 def update_ema(ema: Generator, gen: Generator, decay: float):
     eff = effective_state(gen)
@@ -203,6 +218,8 @@ class Trainer:
             with torch.no_grad(), self.autocast:  # batch-64 G calls: faster on CPU than one of 256
                 fake = motion_to_channels(self.G_train(y_fake, self._noise(b))).float()
             x_d = augment(torch.cat([x_real, fake]), self.cfg.model.persons, t.augment, self.gen)
+            if t.d_time_reflect:
+                x_d = time_reflect(x_d, self.gen)
             with self.autocast:  # real and fake in one discriminator pass
                 logits = self.D_train(x_d, torch.cat([y_real, y_fake])).float()
             d_real, d_fake = logits[:b], logits[b:]
@@ -221,6 +238,8 @@ class Trainer:
         y = self._fake_labels(b)
         with self.autocast:
             fake = augment(motion_to_channels(self.G_train(y, self._noise(b))).float(), self.cfg.model.persons, t.augment, self.gen)
+            if t.d_time_reflect:
+                fake = time_reflect(fake, self.gen)
             loss_g = -self.D(fake, y).float().mean()
         self.opt_g.zero_grad(set_to_none=True)
         loss_g.backward()
@@ -419,6 +438,9 @@ def parse_args(argv=None):
     ap.add_argument("--lr-g", type=float, help="generator learning rate (the paper: 2e-4)")
     ap.add_argument("--lr-d", type=float, help="discriminator learning rate (the paper: 2e-4)")
     ap.add_argument("--r1", type=float, help="R1 gradient penalty weight gamma on real windows (0 = off, the paper)")
+    ap.add_argument("--d-time-reflect", action="store_true", default=None,
+                    help="the discriminator reads each clip followed by its time-reversed copy, so that the "
+                         "clip's last frames are judged like its middle (off by default, the paper)")
     ap.add_argument("--d-steps", type=int, help="discriminator steps per generator step (the paper: 4)")
     ap.add_argument("--networks", choices=["paper", "legacy"],
                     help="paper: the official code's networks (the configs' default); legacy: this project's first "
@@ -503,7 +525,7 @@ def main(argv=None):
     # command-line settings win over the config, also over a resumed checkpoint's
     for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
                        ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment),
-                       ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1), ("scene_mirror", args.scene_mirror),
+                       ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1), ("d_time_reflect", args.d_time_reflect), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:
             setattr(cfg.train, key, value)

@@ -384,3 +384,28 @@ def test_transfer_starts_each_person_as_the_single_person_model(tiny_dataset, tm
     with pytest.raises(T.ConfigError, match="embed_dim 32 vs 64"):
         T.main(["--config", config("wide", dst_data, num_classes=3, embed_dim=64), "--transfer-from", src_path,
                 "--out", str(tmp_path / "y"), "--no-progress"])
+
+
+def test_time_reflect_lets_the_discriminator_judge_the_clip_ends():
+    """A fresh discriminator's input gradient at a clip's last 3 frames is a fraction of its
+    middle's (zero-padded strided convolutions); with the clip reflected in time it is about the same.
+    The reflection is invertible whichever order a sample got."""
+    from actformer.config import ModelConfig
+    from actformer.discriminator import Discriminator
+    torch.manual_seed(0)
+    d = Discriminator(ModelConfig(persons=1, num_classes=2)).eval()
+    x = torch.randn(16, 3, 25, 60) * 0.1
+    def edge_to_middle(transform):
+        xx = x.clone().requires_grad_(True)
+        d(transform(xx), torch.zeros(16, dtype=torch.long)).sum().backward()
+        g = xx.grad.abs().mean(dim=(0, 1, 2))
+        return float(g[-3:].mean() / g[20:40].mean())
+    assert edge_to_middle(lambda v: v) < 0.5
+    assert edge_to_middle(T.time_reflect) > 0.75
+    y = T.time_reflect(x, torch.Generator().manual_seed(1))
+    assert y.shape == (16, 3, 25, 120)
+    first = torch.tensor([torch.equal(y[i, ..., :60], x[i]) for i in range(16)])
+    assert 0 < int(first.sum()) < 16                                # both orders occur
+    for i in range(16):
+        assert torch.equal(y[i, ..., :60] if first[i] else y[i, ..., 60:], x[i])
+        assert torch.equal(y[i, ..., 60:] if first[i] else y[i, ..., :60], x[i].flip(-1))
