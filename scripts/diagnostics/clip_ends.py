@@ -1,7 +1,7 @@
 """Clip-end jumps of models, the statistic of issue 11: every class x 8 seeds, the per-frame
 largest joint jump at the clip ends (first and last 3 steps) against the middle's.
 
-    .venv/bin/python scripts/diagnostics/clip_ends.py public/models/bandai-1p.onnx runs/x/last.pt [--seeds 8]
+    .venv/bin/python scripts/diagnostics/clip_ends.py public/models/bandai-1p.onnx runs/x/last.pt [--seeds 8] [--raw]
 
 Prints, per model: the 95th-percentile ratio ends / middle (real motion ~1.0), the worst end jump
 over the middle's 95th percentile (a maximum: read it against real windows of the same count),
@@ -19,8 +19,8 @@ from actformer.noise import seeded_noise
 from actformer.sampling import load_sampler
 
 
-def clip_end_stats(path, seeds=8, smooth_root=0.0):
-    sampler = load_sampler(path, smooth_root=smooth_root)
+def clip_end_stats(path, seeds=8, smooth_root=0.0, raw=False):
+    sampler = load_sampler(path, use_ema=not raw, smooth_root=smooth_root)
     per_class, clips = {}, []
     for c, name in enumerate(sampler.class_names):
         noise = seeded_noise(1, seeds, sampler.latent_size, sampler.frames)
@@ -30,7 +30,7 @@ def clip_end_stats(path, seeds=8, smooth_root=0.0):
     joints = np.concatenate(clips)
     _, middle = edge_steps(joints)
     worst = max(per_class, key=per_class.get)
-    return {"model": str(path), "clips": int(len(joints)), "edge_step_ratio": round(edge_step_ratio(joints), 3),
+    return {"model": str(path), **({"weights": "raw"} if raw else {}), "clips": int(len(joints)), "edge_step_ratio": round(edge_step_ratio(joints), 3),
             "edge_worst_ratio": round(edge_worst_ratio(joints), 3),
             "edge_jump_share": round(edge_jump_share(joints), 3),
             "middle_p95_m_per_frame": round(float(np.percentile(middle, 95)), 4),
@@ -42,9 +42,12 @@ def main(argv=None):
     ap.add_argument("models", nargs="+", help=".onnx files or checkpoints (EMA weights)")
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--smooth-root", type=float, default=0.0, help="root low-pass sigma for checkpoints (an .onnx has its own)")
+    ap.add_argument("--raw", action="store_true",
+                    help="a checkpoint's trained generator instead of its EMA (decay 0.999 averages ~1,000 steps, "
+                         "so a fine-tune's direction shows in the raw weights first)")
     args = ap.parse_args(argv)
     for path in args.models:
-        print(json.dumps(clip_end_stats(path, args.seeds, args.smooth_root)))
+        print(json.dumps(clip_end_stats(path, args.seeds, args.smooth_root, args.raw)))
 
 
 if __name__ == "__main__":
