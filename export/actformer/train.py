@@ -101,12 +101,11 @@ def time_reflect(x, gen=None):
     convolutions), and a trained one barely sees a jump there (docs/status.md); in the reflected clip
     the ends sit in the middle. Invertible, and applied alike to real and generated clips, so the
     distribution the generator is pushed towards is the same."""
-    forward_first = torch.cat([x, x.flip(-1)], -1)
+    backward = x.flip(-1)
     if gen is None:
-        return forward_first
-    reverse_first = torch.cat([x.flip(-1), x], -1)
-    order = (torch.rand(x.shape[0], generator=gen) < 0.5).to(x.device).view(-1, *([1] * (x.dim() - 1)))
-    return torch.where(order, reverse_first, forward_first)
+        return torch.cat([x, backward], -1)
+    reverse_first = (torch.rand(x.shape[0], generator=gen) < 0.5).to(x.device).view(-1, *([1] * (x.dim() - 1)))
+    return torch.cat([torch.where(reverse_first, backward, x), torch.where(reverse_first, x, backward)], -1)
 
 
 @torch.no_grad()
@@ -141,6 +140,12 @@ def hardware_string():
 
 # ---------------------------------------------------------------------------------------------
 # The trainer
+
+def _lineage_entry(ckpt, source, src_model, **extra):
+    """What a run started from another's weights records of it (the source's networks by the five fields)."""
+    return {"source": str(source), "step": int(ckpt["step"]), **extra,
+            "networks": {k: getattr(src_model, k) for k in LEGACY_NETWORKS}}
+
 
 def _cast_like(state, ref):
     """A state dict with every tensor in the dtype of `ref`'s (fp16 snapshots into fp32 modules)."""
@@ -206,7 +211,7 @@ class Trainer:
     def cycle(self):
         t, b = self.cfg.train, self.cfg.train.batch_size
         d_stats = []
-        r1_values = []
+        r1_value = None
         for i in range(t.d_steps):
             x_real, y_real = self.feeder.sample_batch(b, self.np_rng)
             x_real, y_real = x_real.to(self.device), y_real.to(self.device)
@@ -228,7 +233,7 @@ class Trainer:
             if r1_now:
                 r1 = r1_penalty(d_real, x_real)
                 loss = loss_d + 0.5 * t.r1 * t.d_steps * r1
-                r1_values.append(r1.item())
+                r1_value = r1.item()
             self.opt_d.zero_grad(set_to_none=True)
             loss.backward()
             self.opt_d.step()
@@ -254,8 +259,8 @@ class Trainer:
             raise DivergenceError(f"step {self.step}: non-finite loss (loss_d={ld}, loss_g={lg}); "
                                   f"training stopped, the last good checkpoint in {self.out_dir} is kept")
         stats = {"step": self.step, "loss_d": ld, "loss_g": lg, "d_real": dr, "d_fake": df}
-        if r1_values:
-            stats["r1"] = r1_values[0]   # E|grad_x D(x_real)|^2, before the gamma weight
+        if r1_value is not None:
+            stats["r1"] = r1_value   # E|grad_x D(x_real)|^2, before the gamma weight
         return stats
 
     # --- checkpoints ------------------------------------------------------------------------------
@@ -329,10 +334,8 @@ class Trainer:
                 plist.weight[0].reset(plist.weight.original, power_iterations=200)
         self.step, self.wall_time = int(ckpt["step"]), float(ckpt.get("wall_time", 0.0))
         self.history = list(ckpt.get("history", []))
-        self.lineage = list(ckpt.get("lineage", [])) + [{
-            "source": str(source), "step": int(ckpt["step"]),
-            "networks": {k: getattr(from_checkpoint_dict(ckpt["config"], where=f"{source}: config").model, k)
-                         for k in LEGACY_NETWORKS}}]
+        src_model = from_checkpoint_dict(ckpt["config"], where=f"{source}: config").model
+        self.lineage = list(ckpt.get("lineage", [])) + [_lineage_entry(ckpt, source, src_model)]
 
     def start_from_single_person(self, ckpt, source="checkpoint"):
         """A transfer (transfer.py): the multi-person generator and its EMA start from a single-person
@@ -341,17 +344,14 @@ class Trainer:
         check_transferable(src_cfg.model, self.cfg.model, source)
         src_classes, dst_classes = list(ckpt["dataset"]["class_names"]), list(self.dataset.class_names)
         person_init = self.G.pos_embed.detach()[:1, :, self.cfg.model.embed_dim // 2:].clone()
-        depth = self.cfg.model.depth
         self.G.load_state_dict(single_to_multi_person(ckpt["G"], src_classes, self.G.state_dict(), dst_classes,
-                                                      depth, person_init))
+                                                      person_init))
         if self.G_ema is not None:
             src_ema = ckpt.get("G_ema") or effective_state(generator_from_checkpoint(ckpt, use_ema=False)[0])
             self.G_ema.load_state_dict(single_to_multi_person(src_ema, src_classes, effective_state(self.G), dst_classes,
-                                                              depth, person_init))
-        self.lineage = list(ckpt.get("lineage", [])) + [{
-            "source": str(source), "step": int(ckpt["step"]), "transfer": "single-person generator",
-            "dataset": ckpt["dataset"].get("name"),
-            "networks": {k: getattr(src_cfg.model, k) for k in LEGACY_NETWORKS}}]
+                                                              person_init))
+        self.lineage = list(ckpt.get("lineage", [])) + [_lineage_entry(
+            ckpt, source, src_cfg.model, transfer="single-person generator", dataset=ckpt["dataset"].get("name"))]
 
     def save(self, path=None):
         if self.rank != 0:
@@ -525,7 +525,8 @@ def main(argv=None):
     # command-line settings win over the config, also over a resumed checkpoint's
     for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
                        ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment),
-                       ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1), ("d_time_reflect", args.d_time_reflect), ("scene_mirror", args.scene_mirror),
+                       ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1),
+                       ("d_time_reflect", args.d_time_reflect), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:
             setattr(cfg.train, key, value)

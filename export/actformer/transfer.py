@@ -6,9 +6,10 @@ within a frame) before each T-Former block. So its T-Formers, input and output p
 final norm take the single-person weights as they are; the I-Formers keep their fresh
 initialisation (small weights on a residual path, so at the start each person moves as the source
 model would). The positional embedding is copied to every person, with the target's own random
-person embedding added to its person half, so the persons can tell each other apart. Classes of the same name keep their embedding; a new class (salsa) starts from the
-mean of the source's. The discriminator is not transferred: its input layer reads all persons at
-once, and it has to learn the pair from the couples anyway.
+person embedding added to its person half, so the persons can tell each other apart. Classes of
+the same name keep their embedding; a new class (salsa) starts from the mean of the source's. The
+discriminator is not transferred: its input layer reads all persons at once, and it has to learn
+the pair from the couples anyway.
 """
 import torch
 
@@ -31,21 +32,15 @@ def check_transferable(src: ModelConfig, dst: ModelConfig, source="checkpoint"):
                           + ", ".join(differ))
 
 
-def _block_index_map(depth):
-    """single-person block i (T-Former of layer i) -> its place among the (I, T) pairs"""
-    return {i: 2 * i + 1 for i in range(depth)}
-
-
-def single_to_multi_person(src_state, src_classes, dst_state, dst_classes, depth, person_init):
+def single_to_multi_person(src_state, src_classes, dst_state, dst_classes, person_init):
     """A state dict for the multi-person generator: `dst_state` (its fresh initialisation, keyed like
     the target module, spectral-norm parametrised or plain) with every weight the single-person
     `src_state` has a place for. `person_init` [1, P, D/2]: the target's random person embedding."""
-    blocks = _block_index_map(depth)
     out = dict(dst_state)
     for key, value in src_state.items():
-        if key.startswith("blocks."):
+        if key.startswith("blocks."):  # T-Former i of the source is block 2i + 1 of the (I, T) pairs
             _, i, rest = key.split(".", 2)
-            key = f"blocks.{blocks[int(i)]}.{rest}"
+            key = f"blocks.{2 * int(i) + 1}.{rest}"
         if key in ("pos_embed", "class_embed.weight"):
             continue
         if key not in out or out[key].shape != value.shape:

@@ -30,7 +30,8 @@ def clip_end_stats(path, seeds=8, smooth_root=0.0, raw=False):
     joints = np.concatenate(clips)
     _, middle = edge_steps(joints)
     worst = max(per_class, key=per_class.get)
-    return {"model": str(path), **({"weights": "raw"} if raw else {}), "clips": int(len(joints)), "edge_step_ratio": round(edge_step_ratio(joints), 3),
+    return {"model": str(path), **({"weights": "raw"} if raw else {}), "clips": int(len(joints)),
+            "edge_step_ratio": round(edge_step_ratio(joints), 3),
             "edge_worst_ratio": round(edge_worst_ratio(joints), 3),
             "edge_jump_share": round(edge_jump_share(joints), 3),
             "middle_p95_m_per_frame": round(float(np.percentile(middle, 95)), 4),
