@@ -619,6 +619,10 @@ def main(argv=None):
         diff = trainer.ranks_in_sync()
         if rank == 0:
             print(f"[train] {world_size} ranks in sync: max |weight-sum diff| = {diff:.3g}", file=sys.stderr)
+        # Tear down in step: a rank that destroys its group while a peer's last collective is still
+        # completing can leave gloo's worker thread joinable, and the peer aborts at exit (SIGABRT).
+        del trainer
+        dist.barrier()
         dist.destroy_process_group()
         if diff != 0.0:
             return 4
