@@ -409,3 +409,46 @@ def test_time_reflect_lets_the_discriminator_judge_the_clip_ends():
     for i in range(16):
         assert torch.equal(y[i, ..., :60] if first[i] else y[i, ..., 60:], x[i])
         assert torch.equal(y[i, ..., 60:] if first[i] else y[i, ..., :60], x[i].flip(-1))
+
+
+def test_repair_gives_the_last_frames_the_embedding_before_them_and_resumes(tiny_dataset, tmp_path):
+    """actformer.repair: a generator whose last two frames' positional embeddings stepped away
+    (as the legacy-trained ones had) jumps at the clip end; repaired, those frames take the third
+    last's embedding in G and its EMA, the jump shrinks, nothing else changes, the lineage names it
+    and a resume fine-tunes from it."""
+    from actformer import repair as R
+    from actformer.checkpoint import generator_from_checkpoint
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--steps", "1", "--out", str(tmp_path / "a"), "--no-progress"]) == 0
+    ckpt = T.load_checkpoint(tmp_path / "a" / "last.pt")
+    gen = torch.Generator().manual_seed(0)
+    for key in ("G", "G_ema"):  # the learnt outlier: the last two frames' embeddings far from the rest
+        ckpt[key]["pos_embed"][-2:] += 3.0 * torch.randn(ckpt[key]["pos_embed"][-2:].shape, generator=gen)
+    torch.save(ckpt, tmp_path / "jumpy.pt")
+
+    def last_jump(c):
+        g, cf = generator_from_checkpoint(c)
+        torch.manual_seed(1)
+        with torch.no_grad():
+            out = g(torch.zeros(8, dtype=torch.long), torch.randn(8, cf.model.latent_size, cf.model.frames))
+        steps = (out[:, :, 1:] - out[:, :, :-1]).norm(dim=-1).amax(dim=(1, 3))  # [B, T-1]
+        return float(steps[:, -2:].mean() / steps[:, 3:-3].mean())
+
+    assert R.main([str(tmp_path / "jumpy.pt"), "--out", str(tmp_path / "fixed.pt")]) == 0
+    fixed = T.load_checkpoint(tmp_path / "fixed.pt")
+    for key in ("G", "G_ema"):
+        pe = fixed[key]["pos_embed"]
+        assert torch.equal(pe[-1], pe[-3]) and torch.equal(pe[-2], pe[-3])
+        assert torch.equal(pe[:-2], ckpt[key]["pos_embed"][:-2])
+        assert all(torch.equal(v, ckpt[key][k]) for k, v in fixed[key].items() if k != "pos_embed")
+    assert all(torch.equal(v, ckpt["D"][k]) for k, v in fixed["D"].items())
+    assert last_jump(fixed) < 0.5 * last_jump(ckpt)
+    entry = fixed["lineage"][-1]
+    assert entry["step"] == 1 and "frames 58-59 set to frame 57" in entry["repair"]
+    assert T.main(["--resume", str(tmp_path / "fixed.pt"), "--steps", "2", "--out", str(tmp_path / "b"), "--no-progress"]) == 0
+    assert T.load_checkpoint(tmp_path / "b" / "last.pt")["lineage"][-1] == entry
+    # the input is never overwritten; a bad --frames names the parameter
+    assert R.main([str(tmp_path / "jumpy.pt"), "--out", str(tmp_path / "jumpy.pt")]) == 2
+    with pytest.raises(ValueError, match="--frames"):
+        R.repair_end_positions(ckpt, frames=0)
