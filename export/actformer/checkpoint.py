@@ -10,8 +10,15 @@ from pathlib import Path
 
 import torch
 
-from .config import from_checkpoint_dict
+from .config import LEGACY_NETWORKS, from_checkpoint_dict
 from .generator import Generator
+
+
+def lineage_entry(ckpt, source, src_model, **extra):
+    """What a checkpoint made from another's weights (fine-tune, transfer, repair) records of it:
+    the source, its step and its networks by the five fields of issue 11."""
+    return {"source": str(source), "step": int(ckpt["step"]), **extra,
+            "networks": {k: getattr(src_model, k) for k in LEGACY_NETWORKS}}
 
 
 def effective_state(gen: Generator):

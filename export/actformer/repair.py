@@ -20,8 +20,8 @@ import copy
 import sys
 from pathlib import Path
 
-from .checkpoint import atomic_save, load_checkpoint
-from .config import LEGACY_NETWORKS, ConfigError, from_checkpoint_dict
+from .checkpoint import atomic_save, lineage_entry, load_checkpoint
+from .config import ConfigError, from_checkpoint_dict
 
 
 def position_steps(pos_embed):
@@ -48,10 +48,8 @@ def repair_end_positions(ckpt, frames=2, source="checkpoint"):
         pe[keep + 2:] = pe[keep + 1]                              # row = frame + 1 (class token first)
         state["pos_embed"] = pe
         out[key] = state
-    out["lineage"] = list(ckpt.get("lineage", [])) + [{
-        "source": str(source), "step": int(ckpt["step"]),
-        "repair": f"positional embeddings of frames {keep + 1}-{total - 1} set to frame {keep}'s",
-        "networks": {k: getattr(cfg.model, k) for k in LEGACY_NETWORKS}}]
+    out["lineage"] = list(ckpt.get("lineage", [])) + [lineage_entry(
+        ckpt, source, cfg.model, repair=f"positional embeddings of frames {keep + 1}-{total - 1} set to frame {keep}'s")]
     return out
 
 

@@ -31,6 +31,7 @@ from .checkpoint import (  # noqa: F401
     effective_state,
     expand_moments,
     generator_from_checkpoint,
+    lineage_entry,
     load_checkpoint,
     load_generator,
     plain_generator,
@@ -140,12 +141,6 @@ def hardware_string():
 
 # ---------------------------------------------------------------------------------------------
 # The trainer
-
-def _lineage_entry(ckpt, source, src_model, **extra):
-    """What a run started from another's weights records of it (the source's networks by the five fields)."""
-    return {"source": str(source), "step": int(ckpt["step"]), **extra,
-            "networks": {k: getattr(src_model, k) for k in LEGACY_NETWORKS}}
-
 
 def _cast_like(state, ref):
     """A state dict with every tensor in the dtype of `ref`'s (fp16 snapshots into fp32 modules)."""
@@ -335,7 +330,7 @@ class Trainer:
         self.step, self.wall_time = int(ckpt["step"]), float(ckpt.get("wall_time", 0.0))
         self.history = list(ckpt.get("history", []))
         src_model = from_checkpoint_dict(ckpt["config"], where=f"{source}: config").model
-        self.lineage = list(ckpt.get("lineage", [])) + [_lineage_entry(ckpt, source, src_model)]
+        self.lineage = list(ckpt.get("lineage", [])) + [lineage_entry(ckpt, source, src_model)]
 
     def start_from_single_person(self, ckpt, source="checkpoint"):
         """A transfer (transfer.py): the multi-person generator and its EMA start from a single-person
@@ -350,7 +345,7 @@ class Trainer:
             src_ema = ckpt.get("G_ema") or effective_state(generator_from_checkpoint(ckpt, use_ema=False)[0])
             self.G_ema.load_state_dict(single_to_multi_person(src_ema, src_classes, effective_state(self.G), dst_classes,
                                                               person_init))
-        self.lineage = list(ckpt.get("lineage", [])) + [_lineage_entry(
+        self.lineage = list(ckpt.get("lineage", [])) + [lineage_entry(
             ckpt, source, src_cfg.model, transfer="single-person generator", dataset=ckpt["dataset"].get("name"))]
 
     def save(self, path=None):
