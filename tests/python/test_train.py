@@ -411,7 +411,7 @@ def test_time_reflect_lets_the_discriminator_judge_the_clip_ends():
         assert torch.equal(y[i, ..., 60:] if first[i] else y[i, ..., :60], x[i].flip(-1))
 
 
-def test_repair_gives_the_last_frames_the_embedding_before_them_and_resumes(tiny_dataset, tmp_path):
+def test_repair_copy_gives_the_last_frames_the_embedding_before_them_and_resumes(tiny_dataset, tmp_path):
     """actformer.repair: a generator whose last two frames' positional embeddings stepped away
     (as the legacy-trained ones had) jumps at the clip end; repaired, those frames take the third
     last's embedding in G and its EMA, the jump shrinks, nothing else changes, the lineage names it
@@ -435,7 +435,7 @@ def test_repair_gives_the_last_frames_the_embedding_before_them_and_resumes(tiny
         steps = (out[:, :, 1:] - out[:, :, :-1]).norm(dim=-1).amax(dim=(1, 3))  # [B, T-1]
         return float(steps[:, -2:].mean() / steps[:, 3:-3].mean())
 
-    assert R.main([str(tmp_path / "jumpy.pt"), "--out", str(tmp_path / "fixed.pt")]) == 0
+    assert R.main([str(tmp_path / "jumpy.pt"), "--method", "copy", "--out", str(tmp_path / "fixed.pt")]) == 0
     fixed = T.load_checkpoint(tmp_path / "fixed.pt")
     for key in ("G", "G_ema"):
         pe = fixed[key]["pos_embed"]
@@ -452,3 +452,60 @@ def test_repair_gives_the_last_frames_the_embedding_before_them_and_resumes(tiny
     assert R.main([str(tmp_path / "jumpy.pt"), "--out", str(tmp_path / "jumpy.pt")]) == 2
     with pytest.raises(ValueError, match="--frames"):
         R.repair_end_positions(ckpt, frames=0)
+
+
+def test_repair_fit_smooths_both_clip_ends_and_moves_only_their_embeddings(tiny_dataset, tmp_path):
+    """actformer.repair --method fit (the default): with the first and last frames' positional
+    embeddings knocked far away, the clip jumps at both ends; fitted, those rows alone change (in
+    G and its EMA; D and every other weight bit-identical), the end acceleration on latents it
+    never saw falls to the middle's order, the other frames barely move, the lineage names it,
+    and a bad --iters / --frames names the parameter."""
+    from actformer import repair as R
+    from actformer.checkpoint import generator_from_checkpoint
+    from actformer.sampling import JointsModel, meta_from_checkpoint
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--steps", "1", "--out", str(tmp_path / "a"), "--no-progress"]) == 0
+    ckpt = T.load_checkpoint(tmp_path / "a" / "last.pt")
+    gen = torch.Generator().manual_seed(0)
+    for key in ("G", "G_ema"):
+        pe = ckpt[key]["pos_embed"]
+        for rows in (slice(1, 3), slice(-2, None)):
+            pe[rows] += 1.0 * torch.randn(pe[rows].shape, generator=gen)
+    torch.save(ckpt, tmp_path / "jumpy.pt")
+
+    def joints(c, key="G_ema"):
+        g, cf = generator_from_checkpoint(c, use_ema=key == "G_ema")
+        model = JointsModel(g, meta_from_checkpoint(c, cf)["limb_lengths"], ground=False).eval()
+        torch.manual_seed(123)
+        with torch.no_grad():
+            return model(torch.zeros(16, dtype=torch.long), torch.randn(16, cf.model.latent_size, cf.model.frames))
+
+    def end_over_middle(j):
+        acc = (j[:, :, 2:] - 2 * j[:, :, 1:-1] + j[:, :, :-2]).pow(2).sum(-1)
+        return float(torch.cat([acc[:, :, :4], acc[:, :, -4:]], 2).mean() / acc[:, :, 10:-10].mean())
+
+    fixed = R.fit_end_positions(ckpt, iters=60, lr=2e-2, source="jumpy.pt")  # the CLI's default: 300 at 6e-3
+    frames = 3
+    for key in ("G", "G_ema"):
+        pe, pe0 = fixed[key]["pos_embed"], ckpt[key]["pos_embed"]
+        inner = slice(1 + frames, pe.shape[0] - frames)
+        assert torch.equal(pe[0], pe0[0]) and torch.equal(pe[inner], pe0[inner])  # class token and middle kept
+        assert not torch.equal(pe[1:1 + frames], pe0[1:1 + frames]) and not torch.equal(pe[-frames:], pe0[-frames:])
+        assert all(torch.equal(v, ckpt[key][k]) for k, v in fixed[key].items() if k != "pos_embed")
+        before, after = end_over_middle(joints(ckpt, key)), end_over_middle(joints(fixed, key))
+        assert after < 0.3 * before, (key, before, after)
+        j0, j1 = joints(ckpt, key), joints(fixed, key)
+        kept = slice(frames, j0.shape[2] - frames)
+        moved = (j1[:, :, kept] - j0[:, :, kept]).norm(dim=-1).mean()
+        step = (j0[:, :, 1:] - j0[:, :, :-1]).norm(dim=-1).mean()
+        assert moved < 0.5 * step  # the other frames move less than half a frame's motion
+    assert all(torch.equal(v, ckpt["D"][k]) for k, v in fixed["D"].items())
+    entry = fixed["lineage"][-1]
+    assert entry["step"] == 1 and entry["source"] == "jumpy.pt" and "fitted" in entry["repair"] and "60 steps" in entry["repair"]
+    assert R.main([str(tmp_path / "jumpy.pt"), "--out", str(tmp_path / "x.pt"), "--iters", "0"]) == 2
+    assert not (tmp_path / "x.pt").exists()
+    with pytest.raises(ValueError, match="--iters"):
+        R.fit_end_positions(ckpt, iters=0)
+    with pytest.raises(ValueError, match="--frames"):
+        R.fit_end_positions(ckpt, frames=99)
