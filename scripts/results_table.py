@@ -53,7 +53,7 @@ def networks_text(nets, lineage):
                  ("a" if nets.get("g_final_norm_sn") else "no") + " spectral norm on G's final LayerNorm"]
         text = "networks that mix the two: " + ", ".join(parts) + " (issue 11)"
     for src in lineage:
-        if src.get("repair"):     # python -m actformer.repair: the last frames' positional embeddings
+        if src.get("repair"):     # python -m actformer.repair: the end frames' positional embeddings
             text += f", its clip ends repaired at step {src['step']:,} ({src['repair']})"
             continue
         if src.get("transfer"):   # train --transfer-from: a single-person model's generator
