@@ -97,13 +97,14 @@ def fit_end_positions(ckpt, frames=3, iters=300, lr=6e-3, seed=0, batch=64, sour
         rng = np.random.default_rng(seed)
         classes = torch.as_tensor(np.arange(batch) % cfg.model.num_classes)
         kept = slice(frames, total - frames)
+        margin = 10 if total >= 30 else frames + 1  # the middle's acceleration: frames well clear of both ends
         for it in range(iters):
             noise = torch.as_tensor(rng.standard_normal((batch, cfg.model.latent_size, total)).astype(np.float32))
             with torch.no_grad():
                 before = reference(classes, noise)
             joints = model(classes, noise)
             acc = (joints[:, :, 2:] - 2 * joints[:, :, 1:-1] + joints[:, :, :-2]).pow(2).sum(-1)  # centred at 1..T-2
-            middle = acc[:, :, 10:-10].mean().detach()
+            middle = acc[:, :, margin:-margin].mean().detach()
             ends = 0.5 * (acc[:, :, :frames + 1].mean() + acc[:, :, -(frames + 1):].mean())
             drift = (joints[:, :, kept] - before[:, :, kept]).pow(2).sum(-1).mean()
             loss = (ends + 10.0 * drift) / middle
