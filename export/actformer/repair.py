@@ -89,7 +89,6 @@ def fit_end_positions(ckpt, frames=3, iters=300, lr=6e-3, seed=0, batch=64, sour
         for p in model.parameters():
             p.requires_grad_(False)
         pe = gen.pos_embed
-        start = pe.detach().clone()
         pe.requires_grad_(True)
         only_ends = torch.zeros(pe.shape[0], 1, 1)
         only_ends[rows] = 1.0
