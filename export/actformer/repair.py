@@ -43,13 +43,19 @@ def position_steps(pos_embed):
     return (pe[1:] - pe[:-1]).norm(dim=-1).amax(dim=-1)
 
 
-def repair_end_positions(ckpt, frames=2, source="checkpoint"):
-    """A copy of `ckpt` whose generators (G and G_ema) give their last `frames` frames the
-    positional embedding of the frame before them, with the repair added to the lineage."""
+def _config_and_clip_length(ckpt, frames, source):
+    """(Config, frames per clip) of `ckpt`, with the number of end frames to repair checked against it."""
     cfg = from_checkpoint_dict(ckpt["config"], where=f"{source}: config")
     total = cfg.model.frames
     if not 1 <= frames <= total // 4:
         raise ConfigError(f"--frames must be between 1 and {total // 4} for {total}-frame clips (got {frames})")
+    return cfg, total
+
+
+def repair_end_positions(ckpt, frames=2, source="checkpoint"):
+    """A copy of `ckpt` whose generators (G and G_ema) give their last `frames` frames the
+    positional embedding of the frame before them, with the repair added to the lineage."""
+    cfg, total = _config_and_clip_length(ckpt, frames, source)
     out = copy.copy(ckpt)
     keep = total - frames - 1                                     # the frame whose embedding they take
     for key in ("G", "G_ema"):
@@ -69,10 +75,7 @@ def fit_end_positions(ckpt, frames=3, iters=300, lr=6e-3, seed=0, batch=64, sour
     """A copy of `ckpt` whose generators (G and G_ema) have the positional embeddings of their
     first and last `frames` frames fitted so that the motion runs smoothly through the clip ends
     (see the module docstring), with the repair added to the lineage."""
-    cfg = from_checkpoint_dict(ckpt["config"], where=f"{source}: config")
-    total = cfg.model.frames
-    if not 1 <= frames <= total // 4:
-        raise ConfigError(f"--frames must be between 1 and {total // 4} for {total}-frame clips (got {frames})")
+    cfg, total = _config_and_clip_length(ckpt, frames, source)
     if iters < 1:
         raise ConfigError(f"--iters must be >= 1 (got {iters})")
     lengths = np.asarray(meta_from_checkpoint(ckpt, cfg)["limb_lengths"], np.float32)
@@ -142,23 +145,25 @@ def main(argv=None):
     if Path(args.out).resolve() == Path(args.checkpoint).resolve():
         print("[repair] error: --out must differ from the checkpoint (it is kept as it is)", file=sys.stderr)
         return 2
+    frames = args.frames if args.frames is not None else (3 if args.method == "fit" else 2)
     try:
         ckpt = load_checkpoint(args.checkpoint)
         if args.method == "fit":
-            fixed = fit_end_positions(ckpt, args.frames or 3, args.iters, seed=args.seed, source=args.checkpoint,
+            fixed = fit_end_positions(ckpt, frames, args.iters, seed=args.seed, source=args.checkpoint,
                                       log=lambda m: print(m, file=sys.stderr, flush=True))
         else:
-            fixed = repair_end_positions(ckpt, args.frames or 2, source=args.checkpoint)
+            fixed = repair_end_positions(ckpt, frames, source=args.checkpoint)
     except (FileNotFoundError, ValueError, ConfigError) as e:
         print(f"[repair] error: {e}", file=sys.stderr)
         return 2
     key = "G_ema" if ckpt.get("G_ema") is not None else "G"
     before, after = position_steps(ckpt[key]["pos_embed"]), position_steps(fixed[key]["pos_embed"])
     median = float(before.median())
-    n, k = len(before), args.frames or (3 if args.method == "fit" else 2)
+    n = len(before)
     print(f"[repair] {key} positional-embedding step between neighbouring frames (median {median:.2f}):", file=sys.stderr)
-    shown = (range(0, k + 1) if args.method == "fit" else range(0)), range(n - k - 3 if args.method == "copy" else n - k - 1, n)
-    for i in (*shown[0], *shown[1]):
+    # the steps the repair touched, and their neighbours: both ends for fit, the last end for copy
+    shown = [*range(frames + 1), *range(n - frames - 1, n)] if args.method == "fit" else range(n - frames - 3, n)
+    for i in shown:
         print(f"  frames {i}->{i + 1}: {float(before[i]):.2f} -> {float(after[i]):.2f}", file=sys.stderr)
     atomic_save(fixed, Path(args.out))
     print(f"[repair] step {ckpt['step']}: {fixed['lineage'][-1]['repair']} -> {args.out}", file=sys.stderr)

@@ -493,9 +493,9 @@ def test_repair_fit_smooths_both_clip_ends_and_moves_only_their_embeddings(tiny_
         assert torch.equal(pe[0], pe0[0]) and torch.equal(pe[inner], pe0[inner])  # class token and middle kept
         assert not torch.equal(pe[1:1 + frames], pe0[1:1 + frames]) and not torch.equal(pe[-frames:], pe0[-frames:])
         assert all(torch.equal(v, ckpt[key][k]) for k, v in fixed[key].items() if k != "pos_embed")
-        before, after = end_over_middle(joints(ckpt, key)), end_over_middle(joints(fixed, key))
-        assert after < 0.3 * before, (key, before, after)
         j0, j1 = joints(ckpt, key), joints(fixed, key)
+        before, after = end_over_middle(j0), end_over_middle(j1)
+        assert after < 0.3 * before, (key, before, after)
         kept = slice(frames, j0.shape[2] - frames)
         moved = (j1[:, :, kept] - j0[:, :, kept]).norm(dim=-1).mean()
         step = (j0[:, :, 1:] - j0[:, :, :-1]).norm(dim=-1).mean()
@@ -504,6 +504,7 @@ def test_repair_fit_smooths_both_clip_ends_and_moves_only_their_embeddings(tiny_
     entry = fixed["lineage"][-1]
     assert entry["step"] == 1 and entry["source"] == "jumpy.pt" and "fitted" in entry["repair"] and "60 steps" in entry["repair"]
     assert R.main([str(tmp_path / "jumpy.pt"), "--out", str(tmp_path / "x.pt"), "--iters", "0"]) == 2
+    assert R.main([str(tmp_path / "jumpy.pt"), "--out", str(tmp_path / "x.pt"), "--frames", "0"]) == 2
     assert not (tmp_path / "x.pt").exists()
     with pytest.raises(ValueError, match="--iters"):
         R.fit_end_positions(ckpt, iters=0)
