@@ -5,7 +5,10 @@
       reference (fp32, separate real/fake D passes, loop Adam, permute+einsum graph conv) against
       the optimised trainer (one D pass for real+fake, permute-free graph conv with a bmm path for
       few joints, the final conv as one matmul, matmul attention for the I-Former's few persons,
-      fused Adam, bf16 autocast with fp32 attention and spectral norm).
+      fused Adam, bf16 autocast with fp32 attention and spectral norm). It also counts each
+      cycle's floating-point work and times a large fp32 matmul on the same threads, so it prints
+      how fast each cycle computes against what this CPU's matmul reaches, and the most any trainer
+      with the same maths could gain over the reference here (`speedup_bound_fp32`).
     python -m actformer.bench infer --model public/models/ID.onnx
       time per sample for onnxruntime (CPU) and PyTorch (B=1 and B=8).
 """
@@ -97,6 +100,36 @@ def reference_cycle(G, D, opt_g, opt_d, feeder, cfg, rng):
     opt_g.step()
 
 
+def conv_backward_flops(grad_out_shape, x_shape, w_shape, bias, stride, padding, dilation, transposed,
+                        output_padding, groups, output_mask, **kwargs):
+    """Multiply-adds x 2 of a convolution's backward, grouped convolutions included: the input
+    gradient and the weight gradient each cost what the forward costs. (PyTorch's own formula
+    counts a grouped conv's weight gradient as if the conv were dense: ~25x too much for the
+    discriminator's per-joint convs.)"""
+    from torch.utils.flop_counter import conv_flop_count
+    forward = conv_flop_count(x_shape, w_shape, grad_out_shape, transposed)
+    return forward * (int(output_mask[0]) + int(output_mask[1]))
+
+
+def count_flops(fn):
+    """Floating-point operations of one call of fn (matmuls, convolutions, attention)."""
+    from torch.utils.flop_counter import FlopCounterMode
+    with FlopCounterMode(display=False, custom_mapping={torch.ops.aten.convolution_backward: conv_backward_flops}) as fc:
+        fn()
+    return fc.get_total_flops()
+
+
+def matmul_rate(n=1024, repeats=10):
+    """fp32 FLOP/s of an n x n matmul on the current threads: what this CPU's best kernel reaches."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    for _ in range(2):
+        a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * n ** 3 * repeats / (time.perf_counter() - start)
+
+
 def bench_train(args):
     from .train import Trainer
     cfg = load_config(args.config)
@@ -121,7 +154,9 @@ def bench_train(args):
     G, D = straightforward_generator(m), straightforward_discriminator(m)
     og = torch.optim.Adam(G.parameters(), t.lr_g, betas=tuple(t.betas))
     od = torch.optim.Adam(D.parameters(), t.lr_d, betas=tuple(t.betas))
-    results["reference_fp32"] = timed(lambda: reference_cycle(G, D, og, od, feeder, cfg, rng))
+    reference = lambda: reference_cycle(G, D, og, od, feeder, cfg, rng)  # noqa: E731
+    results["reference_fp32"] = timed(reference)
+    flops = {"reference_fp32": count_flops(reference)}
     for bf16 in ([False, True] if not args.no_bf16 else [False]):
         cfg.train.bf16 = bf16
         ds = types.SimpleNamespace(persons=m.persons, num_classes=m.num_classes, class_names=[str(i) for i in range(m.num_classes)],
@@ -133,13 +168,21 @@ def bench_train(args):
             tr = Trainer(cfg, ds, "/tmp/actformer-bench")
         finally:
             train_mod.Feeder = real_feeder
-        results["optimised_bf16" if bf16 else "optimised_fp32"] = timed(tr.cycle)
+        name = "optimised_bf16" if bf16 else "optimised_fp32"
+        results[name] = timed(tr.cycle)
+        flops[name] = count_flops(tr.cycle)
+    rate = matmul_rate()
     samples = t.batch_size * (t.d_steps + 1)
     ref = results["reference_fp32"]
     out = {"config": cfg.name, "batch": t.batch_size, "d_steps": t.d_steps, "threads": torch.get_num_threads(),
            "seconds_per_cycle": {k: round(v, 3) for k, v in results.items()},
            "samples_per_s": {k: round(samples / v, 1) for k, v in results.items()},
-           "speedup_vs_reference": {k: round(ref / v, 2) for k, v in results.items()}}
+           "speedup_vs_reference": {k: round(ref / v, 2) for k, v in results.items()},
+           "gflop_per_cycle": {k: round(v / 1e9, 1) for k, v in flops.items()},
+           "gflop_per_s": {k: round(flops[k] / v / 1e9, 1) for k, v in results.items()},
+           "matmul_gflop_per_s": round(rate / 1e9, 1),
+           # every flop of the optimised cycle at the matmul's rate, nothing else costing time
+           "speedup_bound_fp32": round(ref / (flops["optimised_fp32"] / rate), 2)}
     print(json.dumps(out, indent=1))
 
 

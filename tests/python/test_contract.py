@@ -334,3 +334,22 @@ def test_training_bench_times_the_reference_and_the_trainer(capsys):
     assert set(secs) == {"reference_fp32", "optimised_fp32"} and all(v > 0 for v in secs.values())
     ratio = secs["reference_fp32"] / secs["optimised_fp32"]
     assert abs(out["speedup_vs_reference"]["optimised_fp32"] - ratio) < 0.02 + 0.02 * ratio
+    # same maths, less work: the trainer skips D's weight gradients in the G step
+    gflop = out["gflop_per_cycle"]
+    assert 0 < gflop["optimised_fp32"] < gflop["reference_fp32"]
+    assert out["matmul_gflop_per_s"] > 0
+    # the bound takes every flop at the matmul's rate, so it is above what was reached
+    assert out["speedup_bound_fp32"] >= out["speedup_vs_reference"]["optimised_fp32"]
+
+
+def test_flop_count_of_a_grouped_conv_backward_is_that_of_its_forward_per_gradient():
+    """PyTorch's formula counts a grouped conv's weight gradient as if it were dense; the bench's
+    counts each gradient (input, weight) at the forward's cost, so its FLOP/s are not inflated."""
+    from actformer.bench import count_flops
+    conv = torch.nn.Conv1d(25 * 12, 25 * 64, 5, padding=2, groups=25)
+    x = torch.randn(8, 25 * 12, 60)
+    forward = 2 * 8 * 60 * (25 * 64) * 12 * 5
+    assert count_flops(lambda: conv(x)) == forward
+    assert count_flops(lambda: conv(x).sum().backward()) == 2 * forward          # weight grad only
+    x.requires_grad_(True)
+    assert count_flops(lambda: conv(x).sum().backward()) == 3 * forward          # + input grad
