@@ -600,6 +600,8 @@ def main(argv=None):
                        cache_dir=None if a.no_cache else a.cache_dir)
     results["recognizer"]["path"] = str(a.recognizer)
     results["model"] = str(a.model)
+    # which training step was scored (from the checkpoint, or the ONNX file's metadata)
+    results["model_step"] = (getattr(sampler, "meta", None) or {}).get("training", {}).get("steps")
     if smoothing:
         results["postprocess"] = smoothing
     print(format_table(results))

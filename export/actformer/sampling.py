@@ -122,7 +122,7 @@ def load_sampler(path, use_ema=True, batch_limit=256, smooth_root=0.0, smooth_li
         return Sampler(meta, run)
 
     gen, cfg, ckpt = load_generator(path, use_ema=use_ema)
-    meta = meta_from_checkpoint(ckpt, cfg)
+    meta = {**meta_from_checkpoint(ckpt, cfg), "training": {"steps": int(ckpt["step"])}}  # as an export's
     model = JointsModel(gen, meta["limb_lengths"], smooth_root=smooth_root, smooth_limbs=smooth_limbs).eval()
 
     def run(class_id, noise):

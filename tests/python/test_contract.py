@@ -185,6 +185,8 @@ def test_export_with_smoothing_keeps_the_contract(exported, tmp_path):
     onnx_sampler = load_sampler(tmp_path / "models" / "tiny.onnx")
     torch_sampler = load_sampler(tmp / "run" / "last.pt", smooth_root=2.0)
     plain = load_sampler(tmp / "run" / "last.pt")
+    # both kinds say which training step they hold (the evaluation records it)
+    assert onnx_sampler.meta["training"]["steps"] == plain.meta["training"]["steps"] == meta["training"]["steps"] > 0
     noise = seeded_noise(4, 3, 120, 60)
     out = onnx_sampler([0, 1, 2], noise)
     assert np.abs(out - torch_sampler([0, 1, 2], noise)).max() <= 1e-4  # the filter is in the graph

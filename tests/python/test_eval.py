@@ -189,6 +189,7 @@ class FakeSampler:
 
     def __init__(self, persons, lengths, broken=False):
         self.persons, self.lengths, self.broken = persons, lengths, broken
+        self.meta = {"training": {"steps": 1234}}
 
     def __call__(self, class_id, noise):
         assert class_id.dtype == np.int64 and noise.shape == (len(class_id), 8, 60)
@@ -304,6 +305,7 @@ def test_evaluate_cli_two_persons(data2, tmp_path, monkeypatch, capsys):
     assert "FID agg. vs training" in table and "held-out floor" in table and "[" in table
     res = json.loads(out.read_text())
     assert set(res["generated"]) == set(ev.METRICS)  # aggregate FID present for two persons
+    assert res["model_step"] == 1234                    # which step was scored
     assert all(np.isfinite(res["generated"][k]["mean"]) for k in ev.METRICS)
     assert res["recognizer"]["variants"] == ["concat", "person"]
     assert len(res["per_class_accuracy"]["generated"]) == 3

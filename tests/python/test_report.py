@@ -116,13 +116,17 @@ def test_camera_looks_across_the_motion_and_follows_long_walks():
     assert not tracked and len(set(xlims)) == 1
 
 
-def _results_table():
+def _script(name):
     import importlib.util
-    path = Path(__file__).resolve().parents[2] / "scripts" / "results_table.py"
-    spec = importlib.util.spec_from_file_location("results_table", path)
+    path = Path(__file__).resolve().parents[2] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def _results_table():
+    return _script("results_table")
 
 
 def test_results_table_names_the_networks_from_their_fields():
@@ -168,3 +172,29 @@ def test_one_class_model_shows_a_row_per_seed(tmp_path, monkeypatch, capsys):
     assert R.main(["--model", "x.onnx", "--out", str(tmp_path / "d.png"), "--seeds", "2"])["rows"] == 2
     with pytest.raises(SystemExit):
         R.main(["--model", "x.onnx", "--out", str(tmp_path / "e.png"), "--seeds", "0"])
+
+
+def test_ab_curves_orders_each_run_by_step_and_names_a_file_without_one(tmp_path):
+    import json
+    curves = _script("ab_curves")
+    metric = lambda m: {"mean": m, "lo": m - 1, "hi": m + 1, "values": [m]}  # noqa: E731
+    keys = ["fid_heldout", "diversity", "joint_speed", "partner_distance", "edge_worst_ratio", "multimodality"]
+
+    def result(path, step, fid, model="run/last.pt"):
+        res = {"generated": {k: metric(fid) for k in keys}, "real": {k: metric(1.0) for k in keys},
+               "protocol": {"samples_per_class": 50, "repeats": 5}, "model": model}
+        if step is not None:
+            res["model_step"] = step
+        path.write_text(json.dumps(res))
+        return str(path)
+
+    late = result(tmp_path / "a2.json", 1500, 90.0)
+    early = result(tmp_path / "a1.json", None, 100.0, model="run/step-800.pt")   # step from the name
+    runs = curves.load_runs([f"a={late},{early}"])
+    assert [s for s, _ in runs[0][1]] == [800, 1500]
+    out = tmp_path / "c.png"
+    curves.main(["--out", str(out), f"a={late},{early}", f"b={late}"])
+    assert Image.open(out).size[0] > 800
+    nameless = result(tmp_path / "x.json", None, 1.0)
+    with pytest.raises(SystemExit, match="x.json"):
+        curves.load_runs([f"a={nameless}"])
