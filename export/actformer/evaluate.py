@@ -601,7 +601,7 @@ def main(argv=None):
     results["recognizer"]["path"] = str(a.recognizer)
     results["model"] = str(a.model)
     # which training step was scored (from the checkpoint, or the ONNX file's metadata)
-    results["model_step"] = (getattr(sampler, "meta", None) or {}).get("training", {}).get("steps")
+    results["model_step"] = sampler.meta.get("training", {}).get("steps")
     if smoothing:
         results["postprocess"] = smoothing
     print(format_table(results))

@@ -356,6 +356,7 @@ class ReplaySampler:
     frames, latent_size, persons = 60, 8, 2
     class_names = ["salsa"]
     num_classes = 1
+    meta = {}  # no training record, as metadata without one
 
     def __init__(self, dataset, frozen=False):
         self.feeder, self.frozen = rz.make_feeder(dataset, "train", 60), frozen

@@ -125,14 +125,10 @@ def _script(name):
     return mod
 
 
-def _results_table():
-    return _script("results_table")
-
-
 def test_results_table_names_the_networks_from_their_fields():
     """The README's sentence on the networks follows the metadata's five fields: a fine-tune that
     mixes the two forms must not be called legacy (or official), and says what it came from."""
-    rt = _results_table()
+    rt = _script("results_table")
     official = {"d_spectral_norm": "layer", "d_flow": "backward", "d_final_pad": 1, "g_final_norm_sn": True,
                 "init": "paper"}
     legacy = {"d_spectral_norm": "joint", "d_flow": "forward", "d_final_pad": 0, "g_final_norm_sn": False,
