@@ -82,6 +82,9 @@ class TrainConfig:
     # last frames, which it otherwise weighs ~20x less than the middle, are judged too. Off = the paper.
     d_time_reflect: bool = False
     checkpoint_every: int = 200  # cycles
+    # Also keep the checkpoint of every keep_every-th cycle as step-N.pt beside last.pt (a multiple of
+    # checkpoint_every; 0 = last.pt only), so a run's steps can be evaluated and chosen among afterwards.
+    keep_every: int = 0
     seed: int = 0
     threads: int = 0            # 0 = torch default
 
@@ -149,6 +152,8 @@ def validate(cfg: Config):
         (0 <= t.scene_speed < 0.5, "train.scene_speed must be a fraction in [0, 0.5)"),
         (t.r1 >= 0, "train.r1 must be >= 0 (0 = off)"),
         (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),
+        (t.keep_every >= 0 and t.keep_every % t.checkpoint_every == 0,
+         f"train.keep_every must be 0 (off) or a multiple of train.checkpoint_every ({t.checkpoint_every}), got {t.keep_every}"),
     ]
     for ok, msg in checks:
         if not ok:

@@ -4,7 +4,8 @@ generator step, batch 64, random 60-frame crops.
     python -m actformer.train --config cmu_2p [--data FILE] [--resume [CKPT]] [--steps N] [--out DIR]
 
 Live checkpoints go to ~/.cache/actformer/runs/<name>/ (outside the work tree): written to a
-temporary file then renamed, every `checkpoint_every` cycles and on SIGTERM/SIGINT. `--resume`
+temporary file then renamed, every `checkpoint_every` cycles and on SIGTERM/SIGINT; with
+`--keep-every N` every N-th cycle's checkpoint also stays as step-N.pt, to evaluate later. `--resume`
 continues bit-exactly from a full checkpoint, or from a compact fp16 snapshot (see `snapshot`).
 Multi-process: `torchrun --nproc_per_node N -m actformer.train ...` (gloo on CPU, nccl on GPU).
 """
@@ -14,6 +15,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import signal
 import sys
 import time
@@ -355,6 +357,20 @@ class Trainer:
         atomic_save(self.state(), path)
         return path
 
+    def keep(self, step):
+        """OUT/step-N.pt: the checkpoint just saved, kept when later ones replace last.pt. A hard link
+        where the file system has them (last.pt is replaced by a rename, so the link keeps this
+        step's file and costs no space), else a copy."""
+        if self.rank != 0:
+            return None
+        last, kept = self.out_dir / "last.pt", self.out_dir / f"step-{step}.pt"
+        kept.unlink(missing_ok=True)
+        try:
+            os.link(last, kept)
+        except OSError:
+            shutil.copyfile(last, kept)
+        return kept
+
     def ranks_in_sync(self):
         """All ranks hold identical G and D weights (per-tensor float64 sums gathered and compared)."""
         import torch.distributed as dist
@@ -424,6 +440,8 @@ def parse_args(argv=None):
     ap.add_argument("--no-bf16", dest="bf16", action="store_false")
     ap.add_argument("--threads", type=int, help="torch intra-op threads")
     ap.add_argument("--checkpoint-every", type=int)
+    ap.add_argument("--keep-every", type=int, help="also keep every N-th cycle's checkpoint as OUT/step-N.pt "
+                    "(a multiple of --checkpoint-every; 0 = last.pt only)")
     ap.add_argument("--batch-size", type=int)
     ap.add_argument("--seed", type=int)
     ap.add_argument("--augment", type=float, help="probability of each discriminator-input augmentation (0 = off)")
@@ -519,7 +537,7 @@ def main(argv=None):
             print(f"[train] --resume: no {last} yet, starting fresh", file=sys.stderr)
     # command-line settings win over the config, also over a resumed checkpoint's
     for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
-                       ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment),
+                       ("keep_every", args.keep_every),                       ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment),
                        ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1),
                        ("d_time_reflect", args.d_time_reflect), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
@@ -597,6 +615,8 @@ def main(argv=None):
             if trainer.step % cfg.train.checkpoint_every == 0:
                 trainer.save()
                 trainer.write_log_and_plot()
+                if cfg.train.keep_every and trainer.step % cfg.train.keep_every == 0:
+                    trainer.keep(trainer.step)
     except DivergenceError as e:
         print(f"[train] {e}", file=sys.stderr)
         trainer.write_log_and_plot()

@@ -1,5 +1,6 @@
 """GAN training: one cycle updates both nets, exact resume, snapshots, divergence stop, DDP on CPU."""
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -10,7 +11,7 @@ import torch
 import yaml
 
 from actformer import train as T
-from actformer.config import from_dict
+from actformer.config import ConfigError, from_dict
 from actformer.data.dataset import load_dataset
 
 SMALL = {"name": "small", "model": {"persons": 2, "num_classes": 2, "embed_dim": 32, "num_heads": 4, "depth": 1},
@@ -510,3 +511,21 @@ def test_repair_fit_smooths_both_clip_ends_and_moves_only_their_embeddings(tiny_
         R.fit_end_positions(ckpt, iters=0)
     with pytest.raises(ValueError, match="--frames"):
         R.fit_end_positions(ckpt, frames=99)
+
+
+def test_keep_every_keeps_the_chosen_steps_beside_last(tiny_dataset, tmp_path, capsys):
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    run = tmp_path / "run"
+    assert T.main(["--config", str(cfg), "--steps", "5", "--keep-every", "2", "--out", str(run), "--no-progress"]) == 0
+    assert sorted(p.name for p in run.glob("step-*.pt")) == ["step-2.pt", "step-4.pt"]
+    kept, last = T.load_checkpoint(run / "step-2.pt"), T.load_checkpoint(run / "last.pt")
+    assert kept["step"] == 2 and last["step"] == 5           # the kept file is step 2's, not a name for last.pt
+    assert [h["loss_d"] for h in kept["history"]] == [h["loss_d"] for h in last["history"][:2]]
+    # it is a setting of the run: a resume goes on keeping
+    assert T.main(["--config", str(cfg), "--resume", "--steps", "6", "--out", str(run), "--no-progress"]) == 0
+    assert (run / "step-6.pt").exists() and T.load_checkpoint(run / "step-6.pt")["step"] == 6
+    cfg3 = small_config(tmp_path, data, checkpoint_every=2)
+    with pytest.raises(ConfigError, match=re.escape("train.keep_every must be 0 (off) or a multiple of "
+                                                    "train.checkpoint_every (2), got 3")):
+        T.main(["--config", str(cfg3), "--steps", "2", "--keep-every", "3", "--out", str(tmp_path / "bad"), "--no-progress"])
