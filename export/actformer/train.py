@@ -507,8 +507,11 @@ def main(argv=None):
     out_dir = Path(args.out) if args.out else None
     if args.minutes is not None and not args.minutes > 0:
         raise ConfigError(f"--minutes must be > 0 (got {args.minutes:g})")
+    if args.resume == "auto" and not args.config and out_dir is not None and (out_dir / "last.pt").exists():
+        args.resume = str(out_dir / "last.pt")     # the run folder's checkpoint holds its config
     if not args.config and not args.finetune_from and args.resume in (None, "auto"):
-        raise ConfigError("--config is needed (a packaged config name or a YAML file) unless --resume CKPT or --finetune-from CKPT gives it")
+        raise ConfigError("--config is needed (a packaged config name or a YAML file) unless --resume CKPT, "
+                          "--resume with an --out that holds last.pt, or --finetune-from CKPT gives it")
     if args.finetune_from and args.resume:
         raise ConfigError("--finetune-from starts a new run from a checkpoint's weights and --resume continues a run: give one")
     if args.transfer_from and (args.resume or args.finetune_from or not args.config):

@@ -522,8 +522,8 @@ def test_keep_every_keeps_the_chosen_steps_beside_last(tiny_dataset, tmp_path, c
     kept, last = T.load_checkpoint(run / "step-2.pt"), T.load_checkpoint(run / "last.pt")
     assert kept["step"] == 2 and last["step"] == 5           # the kept file is step 2's, not a name for last.pt
     assert [h["loss_d"] for h in kept["history"]] == [h["loss_d"] for h in last["history"][:2]]
-    # it is a setting of the run: a resume goes on keeping
-    assert T.main(["--config", str(cfg), "--resume", "--steps", "6", "--out", str(run), "--no-progress"]) == 0
+    # it is a setting of the run: a resume goes on keeping (and the run folder's last.pt gives the config)
+    assert T.main(["--resume", "--steps", "6", "--out", str(run), "--no-progress"]) == 0
     assert (run / "step-6.pt").exists() and T.load_checkpoint(run / "step-6.pt")["step"] == 6
     cfg3 = small_config(tmp_path, data, checkpoint_every=2)
     with pytest.raises(ConfigError, match=re.escape("train.keep_every must be 0 (off) or a multiple of "
