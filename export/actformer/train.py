@@ -357,18 +357,18 @@ class Trainer:
         atomic_save(self.state(), path)
         return path
 
-    def keep(self, step):
-        """OUT/step-N.pt: the checkpoint just saved, kept when later ones replace last.pt. A hard link
-        where the file system has them (last.pt is replaced by a rename, so the link keeps this
-        step's file and costs no space), else a copy."""
-        if self.rank != 0:
+    def keep(self, saved):
+        """OUT/step-N.pt: the checkpoint `saved` (save()'s path) kept when later ones replace it. A
+        hard link where the file system has them (save() replaces its file by a rename, so the link
+        keeps this step's file and costs no space), else a copy."""
+        if saved is None:                                         # not rank 0: save() wrote nothing
             return None
-        last, kept = self.out_dir / "last.pt", self.out_dir / f"step-{step}.pt"
+        kept = self.out_dir / f"step-{self.step}.pt"
         kept.unlink(missing_ok=True)
         try:
-            os.link(last, kept)
+            os.link(saved, kept)
         except OSError:
-            shutil.copyfile(last, kept)
+            shutil.copyfile(saved, kept)
         return kept
 
     def ranks_in_sync(self):
@@ -540,7 +540,8 @@ def main(argv=None):
             print(f"[train] --resume: no {last} yet, starting fresh", file=sys.stderr)
     # command-line settings win over the config, also over a resumed checkpoint's
     for key, value in (("bf16", args.bf16), ("threads", args.threads), ("checkpoint_every", args.checkpoint_every),
-                       ("keep_every", args.keep_every),                       ("batch_size", args.batch_size), ("seed", args.seed), ("augment", args.augment),
+                       ("keep_every", args.keep_every), ("batch_size", args.batch_size), ("seed", args.seed),
+                       ("augment", args.augment),
                        ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1),
                        ("d_time_reflect", args.d_time_reflect), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
@@ -616,10 +617,10 @@ def main(argv=None):
                 bar.update(1)
                 bar.set_postfix(d=f"{stats['loss_d']:.3f}", g=f"{stats['loss_g']:.3f}", sps=stats["samples_per_s"])
             if trainer.step % cfg.train.checkpoint_every == 0:
-                trainer.save()
+                saved = trainer.save()
                 trainer.write_log_and_plot()
                 if cfg.train.keep_every and trainer.step % cfg.train.keep_every == 0:
-                    trainer.keep(trainer.step)
+                    trainer.keep(saved)
     except DivergenceError as e:
         print(f"[train] {e}", file=sys.stderr)
         trainer.write_log_and_plot()

@@ -513,7 +513,7 @@ def test_repair_fit_smooths_both_clip_ends_and_moves_only_their_embeddings(tiny_
         R.fit_end_positions(ckpt, frames=99)
 
 
-def test_keep_every_keeps_the_chosen_steps_beside_last(tiny_dataset, tmp_path, capsys):
+def test_keep_every_keeps_the_chosen_steps_beside_last(tiny_dataset, tmp_path):
     data = tiny_dataset(persons=2)
     cfg = small_config(tmp_path, data)
     run = tmp_path / "run"
