@@ -81,6 +81,10 @@ class TrainConfig:
     # The discriminator reads [clip, clip played backwards] (train.time_reflect), so that the clip's
     # last frames, which it otherwise weighs ~20x less than the middle, are judged too. Off = the paper.
     d_time_reflect: bool = False
+    # Mode seeking (MSGAN, Mao et al. 2019): the generator step pairs its batch halves on the same
+    # labels and adds mode_seeking * 1 / (|G(z1) - G(z2)| / |z1 - z2|), so that latents far apart
+    # may not give near-identical clips. 0 = the paper's training. Against low diversity on small data.
+    mode_seeking: float = 0.0
     checkpoint_every: int = 200  # cycles
     # Also keep the checkpoint of every keep_every-th cycle as step-N.pt beside last.pt (a multiple of
     # checkpoint_every; 0 = last.pt only), so a run's steps can be evaluated and chosen among afterwards.
@@ -151,6 +155,9 @@ def validate(cfg: Config):
         (0 <= t.scene_rotate <= 180, "train.scene_rotate must be in [0, 180] degrees"),
         (0 <= t.scene_speed < 0.5, "train.scene_speed must be a fraction in [0, 0.5)"),
         (t.r1 >= 0, "train.r1 must be >= 0 (0 = off)"),
+        (t.mode_seeking >= 0, "train.mode_seeking must be >= 0 (0 = off)"),
+        (t.mode_seeking == 0 or t.batch_size % 2 == 0,
+         f"train.mode_seeking pairs the batch's halves: train.batch_size must be even, got {t.batch_size}"),
         (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),
         (t.keep_every >= 0 and t.keep_every % t.checkpoint_every == 0,
          f"train.keep_every must be 0 (off) or a multiple of train.checkpoint_every ({t.checkpoint_every}), got {t.keep_every}"),

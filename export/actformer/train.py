@@ -97,6 +97,13 @@ def r1_penalty(d_real, x_real):
     return grad.float().square().flatten(1).sum(1).mean()
 
 
+def mode_seeking_ratio(x1, x2, z1, z2):
+    """MSGAN's diversity ratio (Mao et al. 2019, their code's form): mean |x1 - x2| over mean
+    |z1 - z2|, over the whole paired batch. The generator is penalised by its inverse, so latents
+    far apart may not collapse onto one clip."""
+    return (x1 - x2).abs().mean() / (z1 - z2).abs().mean()
+
+
 def time_reflect(x, gen=None):
     """[B, ..., T] -> [B, ..., 2T]: each clip beside itself played backwards, in a random order per
     sample (clip first, or its reverse first; clip first for all without `gen`). The discriminator's
@@ -237,14 +244,23 @@ class Trainer:
             d_stats.append((loss_d.item(), d_real.mean().item(), d_fake.mean().item()))
         # Generator step: D is used without DDP and without parameter grads (it is not updated).
         self.D.requires_grad_(False)
-        y = self._fake_labels(b)
+        half = b // 2
+        y = self._fake_labels(half).repeat(2) if t.mode_seeking > 0 else self._fake_labels(b)
+        z = self._noise(b)
+        ms_value = None
         with self.autocast:
-            fake = augment(motion_to_channels(self.G_train(y, self._noise(b))).float(), self.cfg.model.persons, t.augment, self.gen)
+            motion = motion_to_channels(self.G_train(y, z)).float()
+            fake = augment(motion, self.cfg.model.persons, t.augment, self.gen)
             if t.d_time_reflect:
                 fake = time_reflect(fake, self.gen)
             loss_g = -self.D(fake, y).float().mean()
+        loss = loss_g
+        if t.mode_seeking > 0:
+            ratio = mode_seeking_ratio(motion[:half], motion[half:], z[:half], z[half:])
+            loss = loss_g + t.mode_seeking / (ratio + 1e-5)
+            ms_value = ratio.item()
         self.opt_g.zero_grad(set_to_none=True)
-        loss_g.backward()
+        loss.backward()
         self.opt_g.step()
         self.D.requires_grad_(True)
         if self.G_ema is not None:
@@ -258,6 +274,8 @@ class Trainer:
         stats = {"step": self.step, "loss_d": ld, "loss_g": lg, "d_real": dr, "d_fake": df}
         if r1_value is not None:
             stats["r1"] = r1_value   # E|grad_x D(x_real)|^2, before the gamma weight
+        if ms_value is not None:
+            stats["ms_ratio"] = ms_value  # mean |G(z1) - G(z2)| / mean |z1 - z2| over the paired halves
         return stats
 
     # --- checkpoints ------------------------------------------------------------------------------
@@ -451,6 +469,9 @@ def parse_args(argv=None):
     ap.add_argument("--lr-g", type=float, help="generator learning rate (the paper: 2e-4)")
     ap.add_argument("--lr-d", type=float, help="discriminator learning rate (the paper: 2e-4)")
     ap.add_argument("--r1", type=float, help="R1 gradient penalty weight gamma on real windows (0 = off, the paper)")
+    ap.add_argument("--mode-seeking", type=float, metavar="LAMBDA",
+                    help="mode-seeking term (MSGAN) of this weight in the generator loss: the batch's halves share "
+                         "labels and pay LAMBDA / (|G(z1)-G(z2)| / |z1-z2|) (0 = off, the paper; also on resume)")
     ap.add_argument("--d-time-reflect", action="store_true", default=None,
                     help="the discriminator reads each clip followed by its time-reversed copy, so that the "
                          "clip's last frames are judged like its middle (off by default, the paper)")
@@ -543,6 +564,7 @@ def main(argv=None):
                        ("keep_every", args.keep_every), ("batch_size", args.batch_size), ("seed", args.seed),
                        ("augment", args.augment),
                        ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1),
+                       ("mode_seeking", args.mode_seeking),
                        ("d_time_reflect", args.d_time_reflect), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:

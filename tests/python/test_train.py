@@ -342,6 +342,44 @@ def test_r1_smooths_the_discriminator_and_logs_on_resume(tiny_dataset, tmp_path)
         T.main(["--config", str(cfg), "--r1", "-1", "--steps", "1", "--out", str(tmp_path / "bad"), "--no-progress"])
 
 
+def test_mode_seeking_ratio_and_its_penalty_push_paired_clips_apart():
+    g = torch.Generator().manual_seed(0)
+    x1, x2 = torch.randn(4, 6, 25, 8, generator=g), torch.randn(4, 6, 25, 8, generator=g)
+    z1, z2 = torch.randn(4, 5, 8, generator=g), torch.randn(4, 5, 8, generator=g)
+    ratio = T.mode_seeking_ratio(x1, x2, z1, z2)
+    assert torch.isclose(ratio, (x1 - x2).abs().mean() / (z1 - z2).abs().mean())
+    x1.requires_grad_(True)
+    (grad,) = torch.autograd.grad(1 / T.mode_seeking_ratio(x1, x2, z1, z2), x1)
+    assert T.mode_seeking_ratio(x1.detach() - 0.1 * grad, x2, z1, z2) > ratio   # descending it spreads the clips
+
+
+def test_mode_seeking_pairs_labels_logs_its_ratio_and_checks_the_batch(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=2)
+    cfg = from_dict({**SMALL, "data": str(data), "train": {**SMALL["train"], "mode_seeking": 1.0, "d_steps": 1}})
+    tr = T.Trainer(cfg, load_dataset(data), tmp_path / "ms")
+    seen = []
+    g_train = tr.G_train
+    tr.G_train = lambda y, z: (seen.append(y.clone()), g_train(y, z))[1]
+    before = flat(tr.G.state_dict())
+    stats = tr.cycle()
+    y = seen[-1]                                       # the generator step's labels
+    assert torch.equal(y[:2], y[2:]) and np.isfinite(stats["ms_ratio"]) and stats["ms_ratio"] > 0
+    assert any(not torch.equal(before[k], v) for k, v in flat(tr.G.state_dict()).items())
+    plain = T.Trainer(from_dict({**SMALL, "data": str(data)}), load_dataset(data), tmp_path / "plain").cycle()
+    assert "ms_ratio" not in plain
+    with pytest.raises(ConfigError, match="batch_size must be even"):
+        from_dict({**SMALL, "data": str(data), "train": {**SMALL["train"], "mode_seeking": 1.0, "batch_size": 5}})
+    # switched on at a resume from the command line: the log gains the column
+    path = small_config(tmp_path, data)
+    assert T.main(["--config", str(path), "--steps", "1", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    assert T.main(["--config", str(path), "--resume", "--steps", "2", "--mode-seeking", "0.5",
+                   "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    rows = (tmp_path / "r" / "log.csv").read_text().splitlines()
+    assert rows[0].endswith(",ms_ratio") and rows[1].endswith(",") and not rows[2].endswith(",")
+    with pytest.raises(ConfigError, match="mode_seeking"):
+        T.main(["--config", str(path), "--mode-seeking", "-1", "--steps", "1", "--out", str(tmp_path / "bad"), "--no-progress"])
+
+
 def test_transfer_starts_each_person_as_the_single_person_model(tiny_dataset, tmp_path):
     """--transfer-from: a two-person run starts from a one-person model. With its fresh I-Formers'
     residual outputs zeroed and the persons' told-apart offsets removed, every person moves exactly
