@@ -194,3 +194,10 @@ def test_ab_curves_orders_each_run_by_step_and_names_a_file_without_one(tmp_path
     nameless = result(tmp_path / "x.json", None, 1.0)
     with pytest.raises(SystemExit, match="x.json"):
         curves.load_runs([f"a={nameless}"])
+    # a fixed model as a dotted line: the mark needs no step, and its value is drawn on each panel
+    marked = tmp_path / "m.png"
+    curves.main(["--out", str(marked), "--mark", f"shipped={nameless}", f"a={late},{early}"])
+    assert Image.open(marked).size == Image.open(out).size
+    assert curves.load_marks([f"shipped={nameless}"])[0][1]["generated"]["fid_heldout"]["mean"] == 1.0
+    with pytest.raises(SystemExit, match="--mark 'shipped'"):
+        curves.load_marks(["shipped"])
