@@ -58,6 +58,23 @@ class NodeGraphConv(nn.Module):
         return y.view(n, self.out_nodes, self.out_ch, -1)
 
 
+def widen_for_pair_features(state, persons):
+    """A discriminator state dict without pair features -> one for model.d_pair_features that
+    computes the same function: the first layer reads [positions, pair offsets, their flows] per
+    joint instead of [positions, flows], and its weights for the new channels start at zero (zero
+    columns leave each spectral norm's sigma as it was). So a fine-tune can add the pair features
+    to a trained discriminator without a jump in what it says."""
+    key = next(k for k in ("layers.0.conv.parametrizations.weight.original", "layers.0.conv.weight") if k in state)
+    w = state[key]
+    c = 3 * persons
+    if w.shape[1] != 2 * c:
+        raise ValueError(f"{key}: {w.shape[1]} input channels per joint, expected {2 * c} (positions and flow "
+                         f"of {persons} persons, no pair features)")
+    wide = w.new_zeros(w.shape[0], 4 * c, *w.shape[2:])
+    wide[:, :c] = w[:, :c]              # positions
+    wide[:, 2 * c:3 * c] = w[:, c:]     # their flow
+    return {**state, key: wide}
+
 class Discriminator(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()

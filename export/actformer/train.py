@@ -52,7 +52,7 @@ from .config import (
 )
 from .data.feeder import Feeder, SceneAugment
 from .data.format import load_dataset
-from .discriminator import Discriminator
+from .discriminator import Discriminator, widen_for_pair_features
 from .generator import Generator, motion_to_channels
 from .layers import SpectralNorm
 from .paths import resolve_data_path
@@ -339,6 +339,9 @@ class Trainer:
         ref = self.D.state_dict()
         sn_buffers = {k for k in ref if k.endswith((".u", ".v")) and ".parametrizations." in k}
         weights = {k: v for k, v in ckpt["D"].items() if k not in sn_buffers}
+        src_model = from_checkpoint_dict(ckpt["config"], where=f"{source}: config").model
+        if self.cfg.model.d_pair_features and not src_model.d_pair_features:
+            weights = widen_for_pair_features(weights, self.cfg.model.persons)
         missing = sorted(set(ref) - sn_buffers - set(weights))
         if missing:
             raise ConfigError(f"--finetune-from {source}: its discriminator lacks {missing[:4]}; it was built for another model")
@@ -349,7 +352,6 @@ class Trainer:
                 plist.weight[0].reset(plist.weight.original, power_iterations=200)
         self.step, self.wall_time = int(ckpt["step"]), float(ckpt.get("wall_time", 0.0))
         self.history = list(ckpt.get("history", []))
-        src_model = from_checkpoint_dict(ckpt["config"], where=f"{source}: config").model
         self.lineage = list(ckpt.get("lineage", [])) + [lineage_entry(ckpt, source, src_model)]
 
     def start_from_single_person(self, ckpt, source="checkpoint"):
@@ -484,7 +486,8 @@ def parse_args(argv=None):
                     help="with --finetune-from: the discriminator's spectral norm per layer (the paper) or per joint "
                          "(this project's first gain), whatever --networks sets for the rest")
     ap.add_argument("--pair-features", action="store_true",
-                    help="fresh runs: the discriminator also reads each person's offset to the partner (model.d_pair_features)")
+                    help="the discriminator also reads each person's offset to the partner (model.d_pair_features): "
+                         "a fresh run, or with --finetune-from (the new inputs' weights start at zero)")
     ap.add_argument("--finetune-from", metavar="CKPT",
                     help="start a new run from CKPT's weights (fresh optimisers and random streams, the step count goes on); "
                          "with --networks the discriminator takes that form, the generator keeps CKPT's")
@@ -584,8 +587,9 @@ def main(argv=None):
             raise ConfigError("--d-spectral-norm changes the discriminator's form: only with --finetune-from CKPT")
         cfg.model.d_spectral_norm = args.d_spectral_norm
     if args.pair_features and not cfg.model.d_pair_features:
-        if resume_ckpt is not None or base_ckpt is not None:
-            raise ConfigError("--pair-features changes the discriminator's input: start a fresh run")
+        if resume_ckpt is not None:
+            raise ConfigError("--pair-features changes the discriminator's input: start a fresh run, or "
+                              "--finetune-from CKPT (the new inputs start at zero weight)")
         cfg.model.d_pair_features = True
     validate(cfg)  # the command line is checked like a config file ("train.d_steps must be >= 1")
     if cfg.train.threads:

@@ -293,6 +293,45 @@ def test_finetune_can_keep_the_per_joint_gain(tiny_dataset, tmp_path):
         T.main(["--config", str(cfg), "--d-spectral-norm", "joint", "--steps", "1", "--out", str(tmp_path / "x"), "--no-progress"])
 
 
+def test_finetune_adds_pair_features_without_changing_what_the_discriminator_says(tiny_dataset, tmp_path):
+    """--finetune-from CKPT --pair-features: the trained discriminator gains the partner-offset
+    inputs with zero weights, so at the switch it gives the source's logits; training then uses
+    them. A resumed run cannot change its input."""
+    from actformer.config import from_checkpoint_dict
+    from actformer.discriminator import Discriminator
+    from actformer.layers import SpectralNorm
+    data = tiny_dataset(persons=2)
+    cfg = small_config(tmp_path, data)
+    assert T.main(["--config", str(cfg), "--steps", "2", "--out", str(tmp_path / "src"), "--no-progress"]) == 0
+    args = ["--config", str(cfg), "--finetune-from", str(tmp_path / "src" / "last.pt"), "--pair-features",
+            "--out", str(tmp_path / "ft"), "--no-progress"]
+    assert T.main(args + ["--steps", "2"]) == 0                     # the switch alone, no step
+    src, ft = T.load_checkpoint(tmp_path / "src" / "last.pt"), T.load_checkpoint(tmp_path / "ft" / "last.pt")
+
+    def discriminator(ckpt):
+        d = Discriminator(from_checkpoint_dict(ckpt["config"]).model)
+        d.load_state_dict({k: v.float() for k, v in ckpt["D"].items()})
+        for mod in d.modules():                                      # the same sigma estimates for both
+            plist = getattr(mod, "parametrizations", None)
+            if plist is not None and isinstance(plist.weight[0], SpectralNorm):
+                plist.weight[0].reset(plist.weight.original, power_iterations=300)
+        return d.eval()
+
+    d_src, d_ft = discriminator(src), discriminator(ft)
+    assert d_ft.cfg.d_pair_features and not d_src.cfg.d_pair_features
+    x, cls = torch.randn(4, 6, 25, 60) * 0.3, torch.zeros(4, dtype=torch.long)
+    with torch.no_grad():
+        assert torch.allclose(d_ft(x, cls), d_src(x, cls), rtol=1e-4, atol=1e-4)
+    key = "layers.0.conv.parametrizations.weight.original"
+    wide = ft["D"][key]
+    assert wide.shape[1] == 24 and not wide[:, 6:12].any() and not wide[:, 18:].any()
+    assert T.main(args[:2] + args[5:] + ["--resume", "--steps", "4"]) == 0   # and it learns to read them
+    after = T.load_checkpoint(tmp_path / "ft" / "last.pt")
+    assert after["D"][key][:, 6:12].abs().sum() > 0
+    with pytest.raises(T.ConfigError, match="--finetune-from"):
+        T.main(["--config", str(cfg), "--resume", str(tmp_path / "src" / "last.pt"), "--pair-features", "--steps", "3",
+                "--out", str(tmp_path / "x"), "--no-progress"])
+
 def test_finetune_to_legacy_discriminator_keeps_the_generator_form(tiny_dataset, tmp_path):
     """--networks legacy on a fine-tune changes only the discriminator's keys; the generator's stay
     as its checkpoint was trained (the whole-config legacy switch is for fresh runs)."""
