@@ -235,3 +235,29 @@ def test_pair_features_give_the_discriminator_the_partner_offset():
     apart[:, 3, 0] += 2.0                                    # person 2 two metres further along x
     with torch.no_grad():
         assert not torch.allclose(d(x, torch.zeros(2, dtype=torch.long)), d(apart, torch.zeros(2, dtype=torch.long)))
+
+
+@pytest.mark.parametrize("gain", ["layer", "joint"])
+def test_widening_for_pair_features_keeps_the_logits_for_either_spectral_norm(gain):
+    """widen_for_pair_features: zero columns for the new inputs leave each sigma (per layer or per
+    joint block) and so every logit as it was."""
+    import dataclasses
+
+    from actformer.discriminator import widen_for_pair_features
+    torch.manual_seed(0)
+    cfg = ModelConfig(persons=2, num_classes=1, d_spectral_norm=gain)
+    narrow, wide = Discriminator(cfg), Discriminator(dataclasses.replace(cfg, d_pair_features=True))
+    sn_state = {k: v for k, v in wide.state_dict().items() if k.endswith((".u", ".v"))}
+    weights = {k: v for k, v in narrow.state_dict().items() if not k.endswith((".u", ".v"))}
+    wide.load_state_dict({**widen_for_pair_features(weights, 2), **sn_state})
+    for d in (narrow, wide):
+        for mod in d.modules():
+            plist = getattr(mod, "parametrizations", None)
+            if plist is not None and isinstance(plist.weight[0], SpectralNorm):
+                plist.weight[0].reset(plist.weight.original, power_iterations=300)
+        d.eval()
+    x, cls = torch.randn(3, 6, 25, 60) * 0.3, torch.zeros(3, dtype=torch.long)
+    with torch.no_grad():
+        assert torch.allclose(wide(x, cls), narrow(x, cls), atol=1e-6)
+    with pytest.raises(ValueError, match="layers.0.conv"):
+        widen_for_pair_features(wide.state_dict(), 2)      # already wide
