@@ -75,6 +75,7 @@ def widen_for_pair_features(state, persons):
     wide[:, 2 * c:3 * c] = w[:, c:]     # their flow
     return {**state, key: wide}
 
+
 class Discriminator(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()

@@ -92,6 +92,16 @@ def paper_init_(model: nn.Module):
     return model
 
 
+@torch.no_grad()
+def reconverge_spectral_norms(model: nn.Module, power_iterations: int):
+    """Re-estimate every spectral norm's singular vectors from its current raw weight, e.g. after
+    loading weights whose u/v were left behind (another form, or a widened input)."""
+    for m in model.modules():
+        if parametrize.is_parametrized(m, "weight") and isinstance(m.parametrizations.weight[0], SpectralNorm):
+            m.parametrizations.weight[0].reset(raw_weight(m), power_iterations=power_iterations)
+    return model
+
+
 def fold_spectral_norm(model: nn.Module):
     """Replace every parametrised weight by its current normalised value (for export/inference)."""
     for m in model.modules():

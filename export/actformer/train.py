@@ -54,7 +54,7 @@ from .data.feeder import Feeder, SceneAugment
 from .data.format import load_dataset
 from .discriminator import Discriminator, widen_for_pair_features
 from .generator import Generator, motion_to_channels
-from .layers import SpectralNorm
+from .layers import reconverge_spectral_norms
 from .paths import resolve_data_path
 from .transfer import check_transferable, single_to_multi_person
 
@@ -346,10 +346,7 @@ class Trainer:
         if missing:
             raise ConfigError(f"--finetune-from {source}: its discriminator lacks {missing[:4]}; it was built for another model")
         self.D.load_state_dict({**_cast_like(weights, ref), **{k: ref[k] for k in sn_buffers}})
-        for mod in self.D.modules():
-            plist = getattr(mod, "parametrizations", None)
-            if plist is not None and "weight" in plist and isinstance(plist.weight[0], SpectralNorm):
-                plist.weight[0].reset(plist.weight.original, power_iterations=200)
+        reconverge_spectral_norms(self.D, power_iterations=200)
         self.step, self.wall_time = int(ckpt["step"]), float(ckpt.get("wall_time", 0.0))
         self.history = list(ckpt.get("history", []))
         self.lineage = list(ckpt.get("lineage", [])) + [lineage_entry(ckpt, source, src_model)]

@@ -244,6 +244,7 @@ def test_widening_for_pair_features_keeps_the_logits_for_either_spectral_norm(ga
     import dataclasses
 
     from actformer.discriminator import widen_for_pair_features
+    from actformer.layers import reconverge_spectral_norms
     torch.manual_seed(0)
     cfg = ModelConfig(persons=2, num_classes=1, d_spectral_norm=gain)
     narrow, wide = Discriminator(cfg), Discriminator(dataclasses.replace(cfg, d_pair_features=True))
@@ -251,11 +252,7 @@ def test_widening_for_pair_features_keeps_the_logits_for_either_spectral_norm(ga
     weights = {k: v for k, v in narrow.state_dict().items() if not k.endswith((".u", ".v"))}
     wide.load_state_dict({**widen_for_pair_features(weights, 2), **sn_state})
     for d in (narrow, wide):
-        for mod in d.modules():
-            plist = getattr(mod, "parametrizations", None)
-            if plist is not None and isinstance(plist.weight[0], SpectralNorm):
-                plist.weight[0].reset(plist.weight.original, power_iterations=300)
-        d.eval()
+        reconverge_spectral_norms(d, power_iterations=300).eval()
     x, cls = torch.randn(3, 6, 25, 60) * 0.3, torch.zeros(3, dtype=torch.long)
     with torch.no_grad():
         assert torch.allclose(wide(x, cls), narrow(x, cls), atol=1e-6)

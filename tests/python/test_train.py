@@ -299,7 +299,7 @@ def test_finetune_adds_pair_features_without_changing_what_the_discriminator_say
     them. A resumed run cannot change its input."""
     from actformer.config import from_checkpoint_dict
     from actformer.discriminator import Discriminator
-    from actformer.layers import SpectralNorm
+    from actformer.layers import reconverge_spectral_norms
     data = tiny_dataset(persons=2)
     cfg = small_config(tmp_path, data)
     assert T.main(["--config", str(cfg), "--steps", "2", "--out", str(tmp_path / "src"), "--no-progress"]) == 0
@@ -311,11 +311,7 @@ def test_finetune_adds_pair_features_without_changing_what_the_discriminator_say
     def discriminator(ckpt):
         d = Discriminator(from_checkpoint_dict(ckpt["config"]).model)
         d.load_state_dict({k: v.float() for k, v in ckpt["D"].items()})
-        for mod in d.modules():                                      # the same sigma estimates for both
-            plist = getattr(mod, "parametrizations", None)
-            if plist is not None and isinstance(plist.weight[0], SpectralNorm):
-                plist.weight[0].reset(plist.weight.original, power_iterations=300)
-        return d.eval()
+        return reconverge_spectral_norms(d, power_iterations=300).eval()   # the same sigma estimates for both
 
     d_src, d_ft = discriminator(src), discriminator(ft)
     assert d_ft.cfg.d_pair_features and not d_src.cfg.d_pair_features
@@ -331,6 +327,7 @@ def test_finetune_adds_pair_features_without_changing_what_the_discriminator_say
     with pytest.raises(T.ConfigError, match="--finetune-from"):
         T.main(["--config", str(cfg), "--resume", str(tmp_path / "src" / "last.pt"), "--pair-features", "--steps", "3",
                 "--out", str(tmp_path / "x"), "--no-progress"])
+
 
 def test_finetune_to_legacy_discriminator_keeps_the_generator_form(tiny_dataset, tmp_path):
     """--networks legacy on a fine-tune changes only the discriminator's keys; the generator's stay
