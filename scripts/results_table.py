@@ -36,7 +36,7 @@ def short_reference(name):
 
 
 def networks_text(nets, lineage):
-    """What the networks were, from the metadata's fields (issue 11's five points), not from one flag;
+    """What the networks were, from the metadata's fields (config.NETWORK_FIELDS), not from one flag;
     a model exported before the fields existed had the legacy networks."""
     official = {k: getattr(ModelConfig(), k) for k in LEGACY_NETWORKS}  # the configs' defaults
     is_legacy = lambda n: not n or all(n.get(k) == v for k, v in LEGACY_NETWORKS.items())  # none: exported before the fields
@@ -52,6 +52,8 @@ def networks_text(nets, lineage):
                  ("the official" if nets.get("init") == "paper" else "PyTorch's") + " initialisation",
                  ("a" if nets.get("g_final_norm_sn") else "no") + " spectral norm on G's final LayerNorm"]
         text = "networks that mix the two: " + ", ".join(parts) + " (issue 11)"
+    if nets.get("d_pair_features"):  # beyond the paper: D also reads each person's offset to the partner
+        text += ", and a discriminator that also reads each person's offset to the partner (issue 13)"
     for src in lineage:
         if src.get("repair"):     # python -m actformer.repair: the end frames' positional embeddings
             text += f", its clip ends repaired at step {src['step']:,} ({src['repair']})"
@@ -60,7 +62,9 @@ def networks_text(nets, lineage):
             text += f", its generator started from the {src['step']:,}-step {src.get('dataset') or 'single-person'} model"
             continue
         text += f", fine-tuned from the {src['step']:,}-step model" + (
-            " with the legacy networks" if is_legacy(src.get("networks")) else "")
+            " with the legacy networks" if is_legacy(src.get("networks")) else "") + (
+            " (the partner offsets joined its discriminator there)"
+            if nets.get("d_pair_features") and not (src.get("networks") or {}).get("d_pair_features") else "")
     return text
 
 

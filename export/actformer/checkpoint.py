@@ -10,15 +10,15 @@ from pathlib import Path
 
 import torch
 
-from .config import LEGACY_NETWORKS, from_checkpoint_dict
+from .config import NETWORK_FIELDS, from_checkpoint_dict
 from .generator import Generator
 
 
 def lineage_entry(ckpt, source, src_model, **extra):
     """What a checkpoint made from another's weights (fine-tune, transfer, repair) records of it:
-    the source, its step and its networks by the five fields of issue 11."""
+    the source, its step and its networks (config.NETWORK_FIELDS)."""
     return {"source": str(source), "step": int(ckpt["step"]), **extra,
-            "networks": {k: getattr(src_model, k) for k in LEGACY_NETWORKS}}
+            "networks": {k: getattr(src_model, k) for k in NETWORK_FIELDS}}
 
 
 def effective_state(gen: Generator):

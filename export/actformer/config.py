@@ -44,6 +44,9 @@ class ModelConfig:
 # these keys existed carry none of them and were trained with these values.
 LEGACY_NETWORKS = {"d_spectral_norm": "joint", "d_flow": "forward", "d_final_pad": 0,
                    "g_final_norm_sn": False, "init": "torch"}
+# What a model's metadata and lineage record of its networks: issue 11's five fields, and whether
+# the discriminator read the partner offsets (issue 13; absent in files written before it: off).
+NETWORK_FIELDS = (*LEGACY_NETWORKS, "d_pair_features")
 # The keys that shape only the discriminator: a fine-tune may change them (D re-adapts), while the
 # generator's must stay as its weights were trained.
 DISCRIMINATOR_KEYS = ("d_spectral_norm", "d_flow", "d_final_pad")

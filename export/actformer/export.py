@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from .checkpoint import atomic_write_bytes, generator_from_checkpoint, load_checkpoint
-from .config import LEGACY_NETWORKS, from_checkpoint_dict
+from .config import NETWORK_FIELDS, from_checkpoint_dict
 from .contract import validate_meta
 from .data.feeder import Feeder
 from .data.format import load_dataset
@@ -237,7 +237,7 @@ def export(checkpoint, out_prefix, title=None, evaluation=None, fixtures_dir=Non
                     "licence": dmeta.get("licence", ""), "attribution": dmeta.get("attribution", "")},
         "training": {"steps": int(ckpt["step"]), "wall_time_s": round(float(ckpt.get("wall_time", 0.0)), 1),
                      "hardware": ckpt.get("hardware", ""), "ema": bool(use_ema and ckpt.get("G_ema") is not None),
-                     "config": cfg.name, "networks": {k: getattr(m, k) for k in LEGACY_NETWORKS},
+                     "config": cfg.name, "networks": {k: getattr(m, k) for k in NETWORK_FIELDS},
                      **({"finetuned_from": ckpt["lineage"]} if ckpt.get("lineage") else {}),
                      **({"selected_by": selection} if selection else {})},
         "postprocess": {"smooth_root_sigma_frames": float(smooth_root), "smooth_limbs_sigma_frames": float(smooth_limbs),

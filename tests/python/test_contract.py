@@ -115,7 +115,7 @@ def test_metadata_update_rewrites_only_the_evaluation(exported, tmp_path):
     assert {k: v for k, v in after.items() if k not in ("evaluation", "training")} == \
         {k: v for k, v in meta.items() if k not in ("evaluation", "training")}
     assert after["training"]["networks"] == {"d_spectral_norm": "layer", "d_flow": "backward", "d_final_pad": 1,
-                                             "g_final_norm_sn": True, "init": "paper"}
+                                             "g_final_norm_sn": True, "init": "paper", "d_pair_features": False}
     assert E.main(["--update-metadata", str(tmp_path / "missing.json")]) == 2
     assert E.main(["--update-metadata", str(_write(tmp_path / "other.json", {"a": 1}))]) == 2
 

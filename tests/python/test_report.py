@@ -142,6 +142,13 @@ def test_results_table_names_the_networks_from_their_fields():
     text = rt.networks_text(mixed, [{"step": 8000, "networks": mixed, "transfer": "single-person generator",
                                      "dataset": "bandai-1p"}])
     assert text.endswith("its generator started from the 8,000-step bandai-1p model") and "fine-tuned" not in text
+    # the partner offsets (issue 13) are named, and where a fine-tune added them
+    pair = dict(mixed, d_pair_features=True)
+    text = rt.networks_text(pair, [{"step": 4529, "networks": mixed}])
+    assert "reads each person's offset to the partner" in text
+    assert text.endswith("fine-tuned from the 4,529-step model (the partner offsets joined its discriminator there)")
+    assert "partner" not in rt.networks_text(dict(mixed, d_pair_features=False), [{"step": 1, "networks": mixed}])
+    assert not rt.networks_text(pair, [{"step": 1, "networks": pair}]).endswith("there)")
 
 
 class OneClassCouple(WalkingCouples):

@@ -315,6 +315,7 @@ def test_finetune_adds_pair_features_without_changing_what_the_discriminator_say
 
     d_src, d_ft = discriminator(src), discriminator(ft)
     assert d_ft.cfg.d_pair_features and not d_src.cfg.d_pair_features
+    assert ft["lineage"][-1]["networks"]["d_pair_features"] is False   # the lineage says where they joined
     x, cls = torch.randn(4, 6, 25, 60) * 0.3, torch.zeros(4, dtype=torch.long)
     with torch.no_grad():
         assert torch.allclose(d_ft(x, cls), d_src(x, cls), rtol=1e-4, atol=1e-4)
