@@ -54,7 +54,11 @@ def networks_text(nets, lineage):
         text = "networks that mix the two: " + ", ".join(parts) + " (issue 11)"
     if nets.get("d_pair_features"):  # beyond the paper: D also reads each person's offset to the partner
         text += ", and a discriminator that also reads each person's offset to the partner (issue 13)"
-    for src in lineage:
+    # the partner offsets joined D at the last fine-tune whose source lacked them
+    joined = max((i for i, src in enumerate(lineage) if not src.get("repair") and not src.get("transfer")
+                  and not (src.get("networks") or {}).get("d_pair_features")), default=None) \
+        if nets.get("d_pair_features") else None
+    for i, src in enumerate(lineage):
         if src.get("repair"):     # python -m actformer.repair: the end frames' positional embeddings
             text += f", its clip ends repaired at step {src['step']:,} ({src['repair']})"
             continue
@@ -63,8 +67,7 @@ def networks_text(nets, lineage):
             continue
         text += f", fine-tuned from the {src['step']:,}-step model" + (
             " with the legacy networks" if is_legacy(src.get("networks")) else "") + (
-            " (the partner offsets joined its discriminator there)"
-            if nets.get("d_pair_features") and not (src.get("networks") or {}).get("d_pair_features") else "")
+            " (the partner offsets joined its discriminator there)" if i == joined else "")
     return text
 
 

@@ -149,6 +149,10 @@ def test_results_table_names_the_networks_from_their_fields():
     assert text.endswith("fine-tuned from the 4,529-step model (the partner offsets joined its discriminator there)")
     assert "partner" not in rt.networks_text(dict(mixed, d_pair_features=False), [{"step": 1, "networks": mixed}])
     assert not rt.networks_text(pair, [{"step": 1, "networks": pair}]).endswith("there)")
+    text = rt.networks_text(pair, [{"step": 3801, "networks": mixed}, {"step": 4529, "networks": mixed},
+                                   {"step": 4600, "networks": pair, "repair": "fit"}])
+    assert text.count("joined") == 1 and "4,529-step model (the partner offsets joined" in text
+    assert text.endswith("its clip ends repaired at step 4,600 (fit)")
 
 
 class OneClassCouple(WalkingCouples):
