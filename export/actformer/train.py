@@ -90,6 +90,20 @@ def augment(x, persons, p, gen):
     return torch.stack([rx, vy, rz], 2).reshape(x.shape)
 
 
+def push_partners(x, metres):
+    """Canonical two-person channels x [B, 6, 25, T] with the partners moved `metres` [B] further
+    apart on the ground, each half of it, along their mean separation over the window (where they
+    stand on one spot: along x). Only the root slot carries positions, so the poses stay as they were."""
+    off = x[:, [3, 5], 0, :].mean(-1) - x[:, [0, 2], 0, :].mean(-1)          # [B, 2]: (x, z) from 1 to 2
+    dist = off.norm(dim=1, keepdim=True)
+    unit = torch.where(dist > 1e-3, off / dist.clamp_min(1e-3), torch.tensor([1.0, 0.0], device=x.device))
+    shift = (unit * metres.view(-1, 1) / 2).unsqueeze(-1)                    # [B, 2, 1]
+    moved = x.clone()
+    moved[:, [0, 2], 0] -= shift
+    moved[:, [3, 5], 0] += shift
+    return moved
+
+
 def r1_penalty(d_real, x_real):
     """E |grad_x D(x)|^2 over real inputs x (which must require grad): the R1 gradient penalty,
     kept in the graph so that the discriminator's update descends it."""
@@ -214,7 +228,7 @@ class Trainer:
 
     def cycle(self):
         t, b = self.cfg.train, self.cfg.train.batch_size
-        d_stats = []
+        d_stats, neg_values = [], []
         r1_value = None
         for i in range(t.d_steps):
             x_real, y_real = self.feeder.sample_batch(b, self.np_rng)
@@ -226,14 +240,23 @@ class Trainer:
             y_fake = self._fake_labels(b)
             with torch.no_grad(), self.autocast:  # batch-64 G calls: faster on CPU than one of 256
                 fake = motion_to_channels(self.G_train(y_fake, self._noise(b))).float()
-            x_d = augment(torch.cat([x_real, fake]), self.cfg.model.persons, t.augment, self.gen)
+            parts, labels = [x_real, fake], [y_real, y_fake]
+            if t.negative_pairs > 0:  # real couples pushed apart, to be called fake
+                n = b // 2
+                apart = 0.4 + 1.1 * torch.rand(n, generator=self.gen).to(self.device)
+                parts.append(push_partners(x_real[:n].detach(), apart))
+                labels.append(y_real[:n])
+            x_d = augment(torch.cat(parts), self.cfg.model.persons, t.augment, self.gen)
             if t.d_time_reflect:
                 x_d = time_reflect(x_d, self.gen)
-            with self.autocast:  # real and fake in one discriminator pass
-                logits = self.D_train(x_d, torch.cat([y_real, y_fake])).float()
-            d_real, d_fake = logits[:b], logits[b:]
+            with self.autocast:  # real, fake (and negative pairs) in one discriminator pass
+                logits = self.D_train(x_d, torch.cat(labels)).float()
+            d_real, d_fake, d_neg = logits[:b], logits[b:2 * b], logits[2 * b:]
             loss_d = F.relu(1.0 - d_real).mean() + F.relu(1.0 + d_fake).mean()
             loss = loss_d
+            if t.negative_pairs > 0:
+                loss = loss + t.negative_pairs * F.relu(1.0 + d_neg).mean()
+                neg_values.append(d_neg.mean().item())
             if r1_now:
                 r1 = r1_penalty(d_real, x_real)
                 loss = loss_d + 0.5 * t.r1 * t.d_steps * r1
@@ -274,6 +297,8 @@ class Trainer:
         stats = {"step": self.step, "loss_d": ld, "loss_g": lg, "d_real": dr, "d_fake": df}
         if r1_value is not None:
             stats["r1"] = r1_value   # E|grad_x D(x_real)|^2, before the gamma weight
+        if neg_values:
+            stats["d_neg"] = float(np.mean(neg_values))  # mean D logit on the pushed-apart real couples
         if ms_value is not None:
             stats["ms_ratio"] = ms_value  # mean |G(z1) - G(z2)| / mean |z1 - z2| over the paired halves
         return stats
@@ -471,6 +496,10 @@ def parse_args(argv=None):
     ap.add_argument("--mode-seeking", type=float, metavar="LAMBDA",
                     help="mode-seeking term (MSGAN) of this weight in the generator loss: the batch's halves share "
                          "labels and pay LAMBDA / (|G(z1)-G(z2)| / |z1-z2|) (0 = off, the paper; also on resume)")
+    ap.add_argument("--negative-pairs", type=float, metavar="WEIGHT",
+                    help="the discriminator is also shown real couples pushed 0.4-1.5 m further apart, as fake, "
+                         "with this weight (negative data augmentation; two-person models; 0 = off, the paper; "
+                         "also on resume)")
     ap.add_argument("--d-time-reflect", action="store_true", default=None,
                     help="the discriminator reads each clip followed by its time-reversed copy, so that the "
                          "clip's last frames are judged like its middle (off by default, the paper)")
@@ -564,7 +593,7 @@ def main(argv=None):
                        ("keep_every", args.keep_every), ("batch_size", args.batch_size), ("seed", args.seed),
                        ("augment", args.augment),
                        ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1),
-                       ("mode_seeking", args.mode_seeking),
+                       ("mode_seeking", args.mode_seeking), ("negative_pairs", args.negative_pairs),
                        ("d_time_reflect", args.d_time_reflect), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:

@@ -417,6 +417,53 @@ def test_mode_seeking_pairs_labels_logs_its_ratio_and_checks_the_batch(tiny_data
         T.main(["--config", str(path), "--mode-seeking", "-1", "--steps", "1", "--out", str(tmp_path / "bad"), "--no-progress"])
 
 
+def test_push_partners_moves_only_the_roots_apart_along_their_separation():
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(3, 6, 25, 10, generator=g) * 0.3
+    x[2, [3, 5], 0] = x[2, [0, 2], 0]                     # the third couple stands on one spot
+    sep = lambda v: (v[:, [3, 5], 0].mean(-1) - v[:, [0, 2], 0].mean(-1)).norm(dim=1)
+    mid = lambda v: (v[:, [3, 5], 0] + v[:, [0, 2], 0]).mean(-1)
+    metres = torch.tensor([0.4, 1.0, 1.5])
+    moved = T.push_partners(x, metres)
+    assert torch.allclose(sep(moved), sep(x) + metres, atol=1e-5)
+    assert torch.allclose(mid(moved), mid(x), atol=1e-5)               # both move, half each
+    assert torch.equal(moved[:, :, 1:], x[:, :, 1:]) and torch.equal(moved[:, [1, 4]], x[:, [1, 4]])  # poses, heights
+    assert torch.allclose(moved[2, 3, 0] - moved[2, 0, 0], torch.full((10,), 1.5))   # standing together: along x
+
+
+def test_negative_pairs_show_the_discriminator_couples_pushed_apart_and_log_its_logit(tiny_dataset, tmp_path):
+    """--negative-pairs W: each D step also reads half a batch of real windows whose partners were
+    pushed 0.4-1.5 m apart, labelled as the real ones, and scores them as fake with weight W."""
+    data = tiny_dataset(persons=2)
+    cfg = from_dict({**SMALL, "data": str(data), "train": {**SMALL["train"], "negative_pairs": 0.5, "d_steps": 1,
+                                                            "augment": 0.0}})
+    tr = T.Trainer(cfg, load_dataset(data), tmp_path / "neg")
+    seen = []
+    d_train = tr.D_train
+    tr.D_train = lambda x, y: (seen.append((x.clone(), y.clone())), d_train(x, y))[1]
+    stats = tr.cycle()
+    x, y = seen[0]
+    b = cfg.train.batch_size
+    assert x.shape[0] == b + b + b // 2 and torch.equal(y[2 * b:], y[:b // 2])
+    sep = lambda v: (v[:, [3, 5], 0].mean(-1) - v[:, [0, 2], 0].mean(-1)).norm(dim=1)
+    gap = sep(x[2 * b:]) - sep(x[:b // 2])
+    assert (gap > 0.4 - 1e-4).all() and (gap < 1.5 + 1e-4).all()
+    assert torch.equal(x[2 * b:, :, 1:], x[:b // 2, :, 1:])             # the same poses
+    assert np.isfinite(stats["d_neg"])
+    assert "d_neg" not in T.Trainer(from_dict({**SMALL, "data": str(data)}), load_dataset(data), tmp_path / "p").cycle()
+    with pytest.raises(ConfigError, match="negative_pairs needs model.persons >= 2"):
+        from_dict({**SMALL, "model": {**SMALL["model"], "persons": 1}, "train": {**SMALL["train"], "negative_pairs": 1.0}})
+    with pytest.raises(ConfigError, match="negative_pairs must be >= 0"):
+        from_dict({**SMALL, "train": {**SMALL["train"], "negative_pairs": -1.0}})
+    # switched on at a resume: the log gains the column
+    path = small_config(tmp_path, data)
+    assert T.main(["--config", str(path), "--steps", "1", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    assert T.main(["--config", str(path), "--resume", "--steps", "2", "--negative-pairs", "0.5",
+                   "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    rows = (tmp_path / "r" / "log.csv").read_text().splitlines()
+    assert rows[0].endswith(",d_neg") and rows[1].endswith(",") and not rows[2].endswith(",")
+
+
 def test_transfer_starts_each_person_as_the_single_person_model(tiny_dataset, tmp_path):
     """--transfer-from: a two-person run starts from a one-person model. With its fresh I-Formers'
     residual outputs zeroed and the persons' told-apart offsets removed, every person moves exactly
