@@ -419,5 +419,13 @@ def test_cli_writes_the_fixture(tmp_path):
     from actformer.generate import main
     out = tmp_path / "f.json"
     assert main(["--model", str(MODEL), "--write-sequence-fixture", str(out)]) == 0
-    assert json.loads(out.read_text()) == json.loads((ROOT / "tests" / "fixtures" / "bandai-1p-sequence-golden.json").read_text())
+    got, want = (json.loads(f.read_text()) for f in (out, ROOT / "tests" / "fixtures" / "bandai-1p-sequence-golden.json"))
+    # the same cases, steps and seeds; the numbers to the last rounded digit (onnxruntime's sums may
+    # round the fifth decimal the other way from run to run)
+    strip = lambda doc: {**doc, "cases": [{k: v for k, v in c.items() if k not in ("joints", "costs")} for c in doc["cases"]]}
+    assert strip(got) == strip(want)
+    for g, w in zip(got["cases"], want["cases"]):
+        assert np.abs(np.array(g["joints"]) - np.array(w["joints"])).max() <= 2e-5
+        assert [c is None for c in g["costs"]] == [c is None for c in w["costs"]]
+        assert np.allclose([c or 0 for c in g["costs"]], [c or 0 for c in w["costs"]], atol=1e-5)
     assert main(["--write-sequence-fixture", str(out)]) == 2                  # a path needs a model
