@@ -155,6 +155,17 @@ def test_results_table_names_the_networks_from_their_fields():
     assert text.endswith("its clip ends repaired at step 4,600 (fit)")
 
 
+def test_partner_distance_diagnostic_measures_each_clip_root_to_root_on_the_ground():
+    pd = _script("diagnostics/partner_distance")
+    j = np.zeros((2, 2, 5, 25, 3))
+    j[0, 1, :, :, 0] = 1.0                                   # 1 m apart along x, the whole clip
+    j[1, 1, :, :, 2] = np.linspace(0, 4, 5)[:, None]          # walking away along z: 0..4 m, mean 2
+    j[:, 1, :, :, 1] = 5.0                                    # height does not count
+    assert np.allclose(pd.per_clip_distance(j), [1.0, 2.0])
+    text = pd.line("x", np.array([0.3, 0.6, 1.0, 1.3, 2.0]))
+    assert "mean 1.04 m" in text and text.count(" 20 %") == 5
+
+
 class OneClassCouple(WalkingCouples):
     """One class; each seed's noise moves the couple to its own place (so rows differ by seed)."""
     num_classes = 1
