@@ -259,7 +259,7 @@ class Trainer:
                 neg_values.append(d_neg.mean().item())
             if r1_now:
                 r1 = r1_penalty(d_real, x_real)
-                loss = loss_d + 0.5 * t.r1 * t.d_steps * r1
+                loss = loss + 0.5 * t.r1 * t.d_steps * r1   # on top of the negative pairs' term, if any
                 r1_value = r1.item()
             self.opt_d.zero_grad(set_to_none=True)
             loss.backward()
