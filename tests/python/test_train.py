@@ -354,6 +354,18 @@ def test_r1_penalty_is_the_squared_input_gradient_and_descends_it():
     assert torch.allclose(g, 2 * w.detach())
 
 
+def assert_resume_adds_log_column(tmp_path, data, flag, value, column):
+    """An option switched on at a resume from the command line: the log gains its column, the rows
+    logged before it leave it empty. Returns the config path (for the caller's bad-value check)."""
+    path = small_config(tmp_path, data)
+    assert T.main(["--config", str(path), "--steps", "1", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    assert T.main(["--config", str(path), "--resume", "--steps", "2", flag, value,
+                   "--out", str(tmp_path / "r"), "--no-progress"]) == 0
+    rows = (tmp_path / "r" / "log.csv").read_text().splitlines()
+    assert rows[0].endswith(f",{column}") and rows[1].endswith(",") and not rows[2].endswith(",")
+    return path
+
+
 def test_r1_smooths_the_discriminator_and_logs_on_resume(tiny_dataset, tmp_path):
     data = tiny_dataset(persons=2)
     runs = {}
@@ -368,13 +380,7 @@ def test_r1_smooths_the_discriminator_and_logs_on_resume(tiny_dataset, tmp_path)
         runs[gamma] = (T.r1_penalty(tr.D(x, labels), x).item(), stats)
     assert "r1" not in runs[0.0][1] and np.isfinite(runs[500.0][1]["r1"])
     assert runs[500.0][0] < 0.5 * runs[0.0][0], runs        # the penalty flattened D around real data
-    # switched on at a resume: the log gains the column, earlier rows leave it empty
-    cfg = small_config(tmp_path, data)
-    assert T.main(["--config", str(cfg), "--steps", "1", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
-    assert T.main(["--config", str(cfg), "--resume", "--steps", "2", "--r1", "1.0", "--out", str(tmp_path / "r"),
-                   "--no-progress"]) == 0
-    rows = (tmp_path / "r" / "log.csv").read_text().splitlines()
-    assert rows[0].endswith(",r1") and rows[1].endswith(",") and not rows[2].endswith(",")
+    cfg = assert_resume_adds_log_column(tmp_path, data, "--r1", "1.0", "r1")
     with pytest.raises(T.ConfigError, match="r1"):
         T.main(["--config", str(cfg), "--r1", "-1", "--steps", "1", "--out", str(tmp_path / "bad"), "--no-progress"])
 
@@ -406,13 +412,7 @@ def test_mode_seeking_pairs_labels_logs_its_ratio_and_checks_the_batch(tiny_data
     assert "ms_ratio" not in plain
     with pytest.raises(ConfigError, match="batch_size must be even"):
         from_dict({**SMALL, "data": str(data), "train": {**SMALL["train"], "mode_seeking": 1.0, "batch_size": 5}})
-    # switched on at a resume from the command line: the log gains the column
-    path = small_config(tmp_path, data)
-    assert T.main(["--config", str(path), "--steps", "1", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
-    assert T.main(["--config", str(path), "--resume", "--steps", "2", "--mode-seeking", "0.5",
-                   "--out", str(tmp_path / "r"), "--no-progress"]) == 0
-    rows = (tmp_path / "r" / "log.csv").read_text().splitlines()
-    assert rows[0].endswith(",ms_ratio") and rows[1].endswith(",") and not rows[2].endswith(",")
+    path = assert_resume_adds_log_column(tmp_path, data, "--mode-seeking", "0.5", "ms_ratio")
     with pytest.raises(ConfigError, match="mode_seeking"):
         T.main(["--config", str(path), "--mode-seeking", "-1", "--steps", "1", "--out", str(tmp_path / "bad"), "--no-progress"])
 
@@ -455,13 +455,7 @@ def test_negative_pairs_show_the_discriminator_couples_pushed_apart_and_log_its_
         from_dict({**SMALL, "model": {**SMALL["model"], "persons": 1}, "train": {**SMALL["train"], "negative_pairs": 1.0}})
     with pytest.raises(ConfigError, match="negative_pairs must be >= 0"):
         from_dict({**SMALL, "train": {**SMALL["train"], "negative_pairs": -1.0}})
-    # switched on at a resume: the log gains the column
-    path = small_config(tmp_path, data)
-    assert T.main(["--config", str(path), "--steps", "1", "--out", str(tmp_path / "r"), "--no-progress"]) == 0
-    assert T.main(["--config", str(path), "--resume", "--steps", "2", "--negative-pairs", "0.5",
-                   "--out", str(tmp_path / "r"), "--no-progress"]) == 0
-    rows = (tmp_path / "r" / "log.csv").read_text().splitlines()
-    assert rows[0].endswith(",d_neg") and rows[1].endswith(",") and not rows[2].endswith(",")
+    assert_resume_adds_log_column(tmp_path, data, "--negative-pairs", "0.5", "d_neg")
 
 
 def test_transfer_starts_each_person_as_the_single_person_model(tiny_dataset, tmp_path):
