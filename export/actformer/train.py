@@ -90,11 +90,17 @@ def augment(x, persons, p, gen):
     return torch.stack([rx, vy, rz], 2).reshape(x.shape)
 
 
+def partner_offset(x):
+    """Canonical two-person channels x [B, 6, 25, T] -> [B, 2]: the mean (x, z) offset of person 2's
+    root from person 1's over the window."""
+    return x[:, [3, 5], 0, :].mean(-1) - x[:, [0, 2], 0, :].mean(-1)
+
+
 def push_partners(x, metres):
     """Canonical two-person channels x [B, 6, 25, T] with the partners moved `metres` [B] further
     apart on the ground, each half of it, along their mean separation over the window (where they
     stand on one spot: along x). Only the root slot carries positions, so the poses stay as they were."""
-    off = x[:, [3, 5], 0, :].mean(-1) - x[:, [0, 2], 0, :].mean(-1)          # [B, 2]: (x, z) from 1 to 2
+    off = partner_offset(x)
     dist = off.norm(dim=1, keepdim=True)
     unit = torch.where(dist > 1e-3, off / dist.clamp_min(1e-3), torch.tensor([1.0, 0.0], device=x.device))
     shift = (unit * metres.view(-1, 1) / 2).unsqueeze(-1)                    # [B, 2, 1]

@@ -14,11 +14,7 @@ from actformer.config import from_checkpoint_dict
 from actformer.data.feeder import Feeder
 from actformer.discriminator import Discriminator
 from actformer.generator import motion_to_channels
-
-
-def partner_offset(x):
-    """Mean (x, z) offset of person 2's root from person 1's over the window: [B, 2]."""
-    return x[:, [3, 5], 0, :].mean(-1) - x[:, [0, 2], 0, :].mean(-1)
+from actformer.train import partner_offset, push_partners
 
 
 def main():
@@ -42,16 +38,9 @@ def main():
         with torch.no_grad():
             return disc(batch, y).mean().item()
 
-    off = partner_offset(x)
-    unit = off / off.norm(dim=1, keepdim=True)
-    print(f"real windows: mean partner distance {off.norm(dim=1).mean():.2f} m, D {logit(x):+.2f}")
-    for extra in (-0.3, 0.5, 1.0, 1.5):
-        moved = x.clone()
-        shift = unit * extra / 2  # each partner moves half of it, away from the other
-        moved[:, 0, 0] -= shift[:, :1]
-        moved[:, 2, 0] -= shift[:, 1:]
-        moved[:, 3, 0] += shift[:, :1]
-        moved[:, 5, 0] += shift[:, 1:]
+    print(f"real windows: mean partner distance {partner_offset(x).norm(dim=1).mean():.2f} m, D {logit(x):+.2f}")
+    for extra in (-0.3, 0.5, 1.0, 1.5):  # each partner moves half of it, along their separation
+        moved = push_partners(x, torch.full((x.shape[0],), extra))
         print(f"real, partners {extra:+.1f} m further apart: D {logit(moved):+.2f}")
     print(f"real, frozen in the first frame: D {logit(x[..., :1].expand_as(x).clone()):+.2f}")
     gen, _ = generator_from_checkpoint(ckpt)

@@ -421,7 +421,7 @@ def test_push_partners_moves_only_the_roots_apart_along_their_separation():
     g = torch.Generator().manual_seed(0)
     x = torch.randn(3, 6, 25, 10, generator=g) * 0.3
     x[2, [3, 5], 0] = x[2, [0, 2], 0]                     # the third couple stands on one spot
-    sep = lambda v: (v[:, [3, 5], 0].mean(-1) - v[:, [0, 2], 0].mean(-1)).norm(dim=1)
+    sep = lambda v: T.partner_offset(v).norm(dim=1)
     mid = lambda v: (v[:, [3, 5], 0] + v[:, [0, 2], 0]).mean(-1)
     metres = torch.tensor([0.4, 1.0, 1.5])
     moved = T.push_partners(x, metres)
@@ -445,7 +445,7 @@ def test_negative_pairs_show_the_discriminator_couples_pushed_apart_and_log_its_
     x, y = seen[0]
     b = cfg.train.batch_size
     assert x.shape[0] == b + b + b // 2 and torch.equal(y[2 * b:], y[:b // 2])
-    sep = lambda v: (v[:, [3, 5], 0].mean(-1) - v[:, [0, 2], 0].mean(-1)).norm(dim=1)
+    sep = lambda v: T.partner_offset(v).norm(dim=1)
     gap = sep(x[2 * b:]) - sep(x[:b // 2])
     assert (gap > 0.4 - 1e-4).all() and (gap < 1.5 + 1e-4).all()
     assert torch.equal(x[2 * b:, :, 1:], x[:b // 2, :, 1:])             # the same poses
