@@ -89,11 +89,16 @@ class TrainConfig:
     # may not give near-identical clips. 0 = the paper's training. Against low diversity on small data.
     mode_seeking: float = 0.0
     # Negative pairs (beyond the paper, issue 13; negative data augmentation, Sinha et al. 2021): each
-    # discriminator step is also shown half a batch of real windows with the partners pushed 0.4-1.5 m
-    # further apart, as fake, with this weight on their hinge term. A trained D otherwise rates real
+    # discriminator step is also shown half a batch of real windows with the partners pushed further
+    # apart (uniformly negative_push_min..max metres, 0.4-1.5 by default), as fake, with this weight on
+    # their hinge term. A trained D otherwise rates real
     # couples pushed apart as more real (scripts/diagnostics/probe_discriminator.py), so nothing pulls
     # the generated partners together. 0 = off (the paper). Needs model.persons >= 2.
     negative_pairs: float = 0.0
+    # A smaller push makes harder negatives: a D that calls 0.4 m extra fake may still pass a generated
+    # couple 0.25 m too far apart (issue 13: 0.92 m against the real 0.68).
+    negative_push_min: float = 0.4
+    negative_push_max: float = 1.5
     checkpoint_every: int = 200  # cycles
     # Also keep the checkpoint of every keep_every-th cycle as step-N.pt beside last.pt (a multiple of
     # checkpoint_every; 0 = last.pt only), so a run's steps can be evaluated and chosen among afterwards.
@@ -167,6 +172,9 @@ def validate(cfg: Config):
         (t.mode_seeking >= 0, "train.mode_seeking must be >= 0 (0 = off)"),
         (t.negative_pairs >= 0, "train.negative_pairs must be >= 0 (0 = off)"),
         (t.negative_pairs == 0 or m.persons >= 2, "train.negative_pairs needs model.persons >= 2 (partners to push apart)"),
+        (0 < t.negative_push_min <= t.negative_push_max,
+         f"train.negative_push_min..max must satisfy 0 < min <= max metres, got "
+         f"{t.negative_push_min}..{t.negative_push_max}"),
         (t.mode_seeking == 0 or t.batch_size % 2 == 0,
          f"train.mode_seeking pairs the batch's halves: train.batch_size must be even, got {t.batch_size}"),
         (t.checkpoint_every >= 1, "train.checkpoint_every must be >= 1"),

@@ -249,7 +249,8 @@ class Trainer:
             parts, labels = [x_real, fake], [y_real, y_fake]
             if t.negative_pairs > 0:  # real couples pushed apart, to be called fake
                 n = b // 2
-                apart = 0.4 + 1.1 * torch.rand(n, generator=self.gen).to(self.device)
+                lo, hi = t.negative_push_min, t.negative_push_max
+                apart = lo + (hi - lo) * torch.rand(n, generator=self.gen).to(self.device)
                 parts.append(push_partners(x_real[:n].detach(), apart))
                 labels.append(y_real[:n])
             x_d = augment(torch.cat(parts), self.cfg.model.persons, t.augment, self.gen)
@@ -503,9 +504,12 @@ def parse_args(argv=None):
                     help="mode-seeking term (MSGAN) of this weight in the generator loss: the batch's halves share "
                          "labels and pay LAMBDA / (|G(z1)-G(z2)| / |z1-z2|) (0 = off, the paper; also on resume)")
     ap.add_argument("--negative-pairs", type=float, metavar="WEIGHT",
-                    help="the discriminator is also shown real couples pushed 0.4-1.5 m further apart, as fake, "
+                    help="the discriminator is also shown real couples pushed further apart (--negative-push), as fake, "
                          "with this weight (negative data augmentation; two-person models; 0 = off, the paper; "
                          "also on resume)")
+    ap.add_argument("--negative-push", type=float, nargs=2, metavar=("MIN", "MAX"),
+                    help="how far the negative pairs' partners are pushed apart, uniformly MIN..MAX metres "
+                         "(0.4 1.5; smaller = harder negatives; also on resume)")
     ap.add_argument("--d-time-reflect", action="store_true", default=None,
                     help="the discriminator reads each clip followed by its time-reversed copy, so that the "
                          "clip's last frames are judged like its middle (off by default, the paper)")
@@ -604,6 +608,8 @@ def main(argv=None):
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:
             setattr(cfg.train, key, value)
+    if args.negative_push is not None:
+        cfg.train.negative_push_min, cfg.train.negative_push_max = args.negative_push
     if args.networks is not None and base_ckpt is not None:
         discriminator_networks(cfg.model, args.networks)
     elif args.networks is not None:

@@ -11,6 +11,7 @@ import torch
 import yaml
 
 from actformer import train as T
+from actformer.checkpoint import load_checkpoint
 from actformer.config import ConfigError, from_dict
 from actformer.data.dataset import load_dataset
 
@@ -456,6 +457,31 @@ def test_negative_pairs_show_the_discriminator_couples_pushed_apart_and_log_its_
     with pytest.raises(ConfigError, match="negative_pairs must be >= 0"):
         from_dict({**SMALL, "train": {**SMALL["train"], "negative_pairs": -1.0}})
     assert_resume_adds_log_column(tmp_path, data, "--negative-pairs", "0.5", "d_neg")
+
+
+def test_negative_push_sets_how_far_the_negative_partners_are_pushed(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=2)
+    cfg = from_dict({**SMALL, "data": str(data), "train": {**SMALL["train"], "negative_pairs": 0.5, "d_steps": 1,
+                                                            "augment": 0.0, "negative_push_min": 0.1,
+                                                            "negative_push_max": 0.25}})
+    tr = T.Trainer(cfg, load_dataset(data), tmp_path / "hard")
+    seen = []
+    d_train = tr.D_train
+    tr.D_train = lambda x, y: (seen.append(x.clone()), d_train(x, y))[1]
+    tr.cycle()
+    b = cfg.train.batch_size
+    sep = lambda v: T.partner_offset(v).norm(dim=1)
+    gap = sep(seen[0][2 * b:]) - sep(seen[0][:b // 2])
+    assert (gap > 0.1 - 1e-4).all() and (gap < 0.25 + 1e-4).all()
+    path = small_config(tmp_path, data)
+    out = tmp_path / "cli"
+    assert T.main(["--config", str(path), "--steps", "1", "--negative-pairs", "0.5", "--negative-push", "0.2", "0.6",
+                   "--out", str(out), "--no-progress"]) == 0
+    saved = load_checkpoint(out / "last.pt")["config"]["train"]
+    assert (saved["negative_push_min"], saved["negative_push_max"]) == (0.2, 0.6)
+    with pytest.raises(ConfigError, match="negative_push_min..max must satisfy 0 < min <= max"):
+        T.main(["--config", str(path), "--steps", "1", "--negative-pairs", "0.5", "--negative-push", "0.6", "0.2",
+                "--out", str(tmp_path / "bad"), "--no-progress"])
 
 
 def test_transfer_starts_each_person_as_the_single_person_model(tiny_dataset, tmp_path):
