@@ -99,6 +99,12 @@ class TrainConfig:
     # couple 0.25 m too far apart (issue 13: 0.92 m against the real 0.68).
     negative_push_min: float = 0.4
     negative_push_max: float = 1.5
+    # Partner-distance matching (beyond the paper, issue 13): the generator also pays distance_match x
+    # the 1-D Wasserstein distance between its batch's per-clip partner distances and a real batch's
+    # (mean horizontal root distance over the window, as metrics.partner_distance). A trained D's
+    # gradient on generated couples points apart (docs/status.md, twentieth session), so the GAN
+    # loss alone lets them drift. 0 = off (the paper). Needs model.persons >= 2.
+    distance_match: float = 0.0
     checkpoint_every: int = 200  # cycles
     # Also keep the checkpoint of every keep_every-th cycle as step-N.pt beside last.pt (a multiple of
     # checkpoint_every; 0 = last.pt only), so a run's steps can be evaluated and chosen among afterwards.
@@ -172,6 +178,8 @@ def validate(cfg: Config):
         (t.mode_seeking >= 0, "train.mode_seeking must be >= 0 (0 = off)"),
         (t.negative_pairs >= 0, "train.negative_pairs must be >= 0 (0 = off)"),
         (t.negative_pairs == 0 or m.persons >= 2, "train.negative_pairs needs model.persons >= 2 (partners to push apart)"),
+        (t.distance_match >= 0, "train.distance_match must be >= 0 (0 = off)"),
+        (t.distance_match == 0 or m.persons >= 2, "train.distance_match needs model.persons >= 2 (partners to measure)"),
         (0 < t.negative_push_min <= t.negative_push_max,
          f"train.negative_push_min..max must satisfy 0 < min <= max metres, got "
          f"{t.negative_push_min}..{t.negative_push_max}"),

@@ -96,6 +96,18 @@ def partner_offset(x):
     return x[:, [3, 5], 0, :].mean(-1) - x[:, [0, 2], 0, :].mean(-1)
 
 
+def partner_distance(x):
+    """Canonical two-person channels x [B, 6, 25, T] -> [B]: the horizontal distance between the
+    partners' roots, averaged over the window (metrics.partner_distance's measure, per clip)."""
+    return (x[:, [3, 5], 0, :] - x[:, [0, 2], 0, :]).norm(dim=1).mean(-1)
+
+
+def distance_wasserstein(fake, real):
+    """1-D Wasserstein-1 distance between two equal-sized batches' partner distances: sorted, paired,
+    mean |difference| (metres). Its gradient moves each generated clip toward the real clip of its rank."""
+    return (partner_distance(fake).sort().values - partner_distance(real).sort().values).abs().mean()
+
+
 def push_partners(x, metres):
     """Canonical two-person channels x [B, 6, 25, T] with the partners moved `metres` [B] further
     apart on the ground, each half of it, along their mean separation over the window (where they
@@ -285,9 +297,15 @@ class Trainer:
                 fake = time_reflect(fake, self.gen)
             loss_g = -self.D(fake, y).float().mean()
         loss = loss_g
+        dist_gap = None
+        if t.distance_match > 0:
+            x_ref, _ = self.feeder.sample_batch(b, self.np_rng)
+            x_ref = x_ref.to(self.device)
+            loss = loss + t.distance_match * distance_wasserstein(motion, x_ref)
+            dist_gap = (partner_distance(motion).mean() - partner_distance(x_ref).mean()).item()
         if t.mode_seeking > 0:
             ratio = mode_seeking_ratio(motion[:half], motion[half:], z[:half], z[half:])
-            loss = loss_g + t.mode_seeking / (ratio + 1e-5)
+            loss = loss + t.mode_seeking / (ratio + 1e-5)
             ms_value = ratio.item()
         self.opt_g.zero_grad(set_to_none=True)
         loss.backward()
@@ -307,7 +325,9 @@ class Trainer:
         if neg_values:
             stats["d_neg"] = float(np.mean(neg_values))  # mean D logit on the pushed-apart real couples
         if ms_value is not None:
-            stats["ms_ratio"] = ms_value  # mean |G(z1) - G(z2)| / mean |z1 - z2| over the paired halves
+            stats["ms_ratio"] = ms_value
+        if dist_gap is not None:
+            stats["dist_gap"] = dist_gap  # generated minus real mean partner distance in this step's batches (m)  # mean |G(z1) - G(z2)| / mean |z1 - z2| over the paired halves
         return stats
 
     # --- checkpoints ------------------------------------------------------------------------------
@@ -507,6 +527,9 @@ def parse_args(argv=None):
                     help="the discriminator is also shown real couples pushed further apart (--negative-push), as fake, "
                          "with this weight (negative data augmentation; two-person models; 0 = off, the paper; "
                          "also on resume)")
+    ap.add_argument("--distance-match", type=float, metavar="WEIGHT",
+                    help="the generator also pays WEIGHT x the 1-D Wasserstein distance (m) between its clips' partner "
+                         "distances and a real batch's (two-person models; 0 = off, the paper; also on resume)")
     ap.add_argument("--negative-push", type=float, nargs=2, metavar=("MIN", "MAX"),
                     help="how far the negative pairs' partners are pushed apart, uniformly MIN..MAX metres "
                          "(0.4 1.5; smaller = harder negatives; also on resume)")
@@ -604,6 +627,7 @@ def main(argv=None):
                        ("augment", args.augment),
                        ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1),
                        ("mode_seeking", args.mode_seeking), ("negative_pairs", args.negative_pairs),
+                       ("distance_match", args.distance_match),
                        ("d_time_reflect", args.d_time_reflect), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:

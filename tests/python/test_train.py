@@ -671,3 +671,34 @@ def test_keep_every_keeps_the_chosen_steps_beside_last(tiny_dataset, tmp_path):
     with pytest.raises(ConfigError, match=re.escape("train.keep_every must be 0 (off) or a multiple of "
                                                     "train.checkpoint_every (2), got 3")):
         T.main(["--config", str(cfg3), "--steps", "2", "--keep-every", "3", "--out", str(tmp_path / "bad"), "--no-progress"])
+
+
+def test_distance_wasserstein_pairs_clips_by_rank():
+    x = torch.zeros(3, 6, 25, 4)
+    x[:, 3, 0] = torch.tensor([2.0, 0.5, 1.0]).view(3, 1)          # person 2 this far along x
+    ref = torch.zeros(3, 6, 25, 4)
+    ref[:, 5, 0] = torch.tensor([0.4, 0.6, 0.8]).view(3, 1)        # along z
+    assert torch.allclose(T.partner_distance(x), torch.tensor([2.0, 0.5, 1.0]))
+    # sorted: 0.5-0.4, 1.0-0.6, 2.0-0.8
+    assert T.distance_wasserstein(x, ref).item() == pytest.approx((0.1 + 0.4 + 1.2) / 3)
+
+
+def test_distance_match_pulls_the_generated_partners_to_the_real_distance(tiny_dataset, tmp_path):
+    data = tiny_dataset(persons=2)
+    gaps = {}
+    for w in (0.0, 20.0):
+        cfg = from_dict({**SMALL, "data": str(data), "train": {**SMALL["train"], "distance_match": w, "d_steps": 1,
+                                                                "lr_g": 2e-3}})
+        tr = T.Trainer(cfg, load_dataset(data), tmp_path / f"dm{w}")
+        for _ in range(12):
+            stats = tr.cycle()
+        gaps[w] = stats.get("dist_gap")
+        real, _ = tr.feeder.sample_batch(16, np.random.default_rng(0))
+        with torch.no_grad():
+            fake = T.motion_to_channels(tr.G(torch.zeros(16, dtype=torch.long), torch.randn(16, *tr._noise(1).shape[1:])))
+        gaps[w] = (gaps[w], T.distance_wasserstein(fake, real).item())
+    assert gaps[0.0][0] is None and np.isfinite(gaps[20.0][0])
+    assert gaps[20.0][1] < 0.75 * gaps[0.0][1], gaps                  # 0.54 against 0.80 m here
+    with pytest.raises(ConfigError, match="distance_match needs model.persons >= 2"):
+        from_dict({**SMALL, "model": {**SMALL["model"], "persons": 1}, "train": {**SMALL["train"], "distance_match": 1.0}})
+    assert_resume_adds_log_column(tmp_path, data, "--distance-match", "1.0", "dist_gap")
