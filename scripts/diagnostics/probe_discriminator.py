@@ -1,6 +1,8 @@
 """What does a trained two-person discriminator look at? Mean D logit on real training windows as
 they are, with the partners pushed apart or pulled together along their separation, frozen in their
-first frame, and on generated windows. A diagnostic for docs/status.md, not a test.
+first frame, and on generated windows, moved alike; and the slope of D along that push at each
+window (what the generator's gradient follows: > 0 on generated couples means D pulls them apart).
+A diagnostic for docs/status.md, not a test.
 
     .venv/bin/python scripts/diagnostics/probe_discriminator.py checkpoints/cmu-2p.pt [--data datasets/cmu-2p.npz]
 """
@@ -47,6 +49,12 @@ def main():
     with torch.no_grad():
         fake = motion_to_channels(gen(y, torch.randn(args.windows, cfg.model.latent_size, cfg.model.frames)))
     print(f"generated: mean partner distance {partner_offset(fake).norm(dim=1).mean():.2f} m, D {logit(fake):+.2f}")
+    for extra in (-0.3, -0.15, 0.15, 0.5, 1.0):
+        print(f"generated, partners {extra:+.2f} m further apart: D {logit(push_partners(fake, torch.full((x.shape[0],), extra))):+.2f}")
+    for name, batch in (("real", x), ("generated", fake)):
+        metres = torch.zeros(batch.shape[0], requires_grad=True)
+        (slope,) = torch.autograd.grad(disc(push_partners(batch, metres), y).sum(), metres)
+        print(f"{name}: dD/d(push apart) {slope.mean():+.2f} per m, > 0 at {(slope > 0).float().mean():.0%} of the windows")
 
 
 if __name__ == "__main__":
