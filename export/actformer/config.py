@@ -91,9 +91,8 @@ class TrainConfig:
     # Negative pairs (beyond the paper, issue 13; negative data augmentation, Sinha et al. 2021): each
     # discriminator step is also shown half a batch of real windows with the partners pushed further
     # apart (uniformly negative_push_min..max metres, 0.4-1.5 by default), as fake, with this weight on
-    # their hinge term. A trained D otherwise rates real
-    # couples pushed apart as more real (scripts/diagnostics/probe_discriminator.py), so nothing pulls
-    # the generated partners together. 0 = off (the paper). Needs model.persons >= 2.
+    # their hinge term. A trained D otherwise rates real couples pushed apart as more real
+    # (scripts/diagnostics/probe_discriminator.py), so nothing pulls the generated partners together. 0 = off (the paper). Needs model.persons >= 2.
     negative_pairs: float = 0.0
     # A smaller push makes harder negatives: a D that calls 0.4 m extra fake may still pass a generated
     # couple 0.25 m too far apart (issue 13: 0.92 m against the real 0.68).

@@ -101,6 +101,13 @@ def mean_ci(values, z=1.96):
 # where the persons stand relative to each other; these can, and a generator should match real
 # data on each.
 
+def partner_distances(joints):
+    """joints (N, P >= 2, T, 25, 3) -> (N,): per clip, the mean horizontal distance between the
+    roots of persons 1 and 2 (m)."""
+    ground = np.asarray(joints, np.float64)[:, :2, :, 0][..., [0, 2]]
+    return np.linalg.norm(ground[:, 0] - ground[:, 1], axis=-1).mean(1)
+
+
 def motion_statistics(joints, fps):
     """joints (N, P, T, 25, 3) in metres -> mean over samples, persons and frames of
       joint_speed       speed of the joints relative to their own root (m/s): how much the body moves
@@ -119,7 +126,7 @@ def motion_statistics(joints, fps):
         "root_jitter": float(np.linalg.norm(np.diff(root[..., 0, :], n=2, axis=2), axis=-1).mean() * fps * fps),
     }
     if j.shape[1] > 1:
-        out["partner_distance"] = float(np.linalg.norm(ground[:, 0] - ground[:, 1], axis=-1).mean())
+        out["partner_distance"] = float(partner_distances(j).mean())  # clips share T: the mean over all frames
     return out
 
 

@@ -102,10 +102,15 @@ def partner_distance(x):
     return (x[:, [3, 5], 0, :] - x[:, [0, 2], 0, :]).norm(dim=1).mean(-1)
 
 
+def wasserstein_1d(a, b):
+    """1-D Wasserstein-1 distance between two equal-sized samples: sorted, paired, mean |difference|.
+    Its gradient moves each value of `a` toward the value of `b` of its rank."""
+    return (a.sort().values - b.sort().values).abs().mean()
+
+
 def distance_wasserstein(fake, real):
-    """1-D Wasserstein-1 distance between two equal-sized batches' partner distances: sorted, paired,
-    mean |difference| (metres). Its gradient moves each generated clip toward the real clip of its rank."""
-    return (partner_distance(fake).sort().values - partner_distance(real).sort().values).abs().mean()
+    """wasserstein_1d of two equal-sized batches' partner distances (metres)."""
+    return wasserstein_1d(partner_distance(fake), partner_distance(real))
 
 
 def push_partners(x, metres):
@@ -301,8 +306,9 @@ class Trainer:
         if t.distance_match > 0:
             x_ref, _ = self.feeder.sample_batch(b, self.np_rng)
             x_ref = x_ref.to(self.device)
-            loss = loss + t.distance_match * distance_wasserstein(motion, x_ref)
-            dist_gap = (partner_distance(motion).mean() - partner_distance(x_ref).mean()).item()
+            d_fake, d_ref = partner_distance(motion), partner_distance(x_ref)
+            loss = loss + t.distance_match * wasserstein_1d(d_fake, d_ref)
+            dist_gap = (d_fake.mean() - d_ref.mean()).item()
         if t.mode_seeking > 0:
             ratio = mode_seeking_ratio(motion[:half], motion[half:], z[:half], z[half:])
             loss = loss + t.mode_seeking / (ratio + 1e-5)
@@ -325,9 +331,9 @@ class Trainer:
         if neg_values:
             stats["d_neg"] = float(np.mean(neg_values))  # mean D logit on the pushed-apart real couples
         if ms_value is not None:
-            stats["ms_ratio"] = ms_value
+            stats["ms_ratio"] = ms_value  # mean |G(z1) - G(z2)| / mean |z1 - z2| over the paired halves
         if dist_gap is not None:
-            stats["dist_gap"] = dist_gap  # generated minus real mean partner distance in this step's batches (m)  # mean |G(z1) - G(z2)| / mean |z1 - z2| over the paired halves
+            stats["dist_gap"] = dist_gap  # generated minus real mean partner distance in this step's batches (m)
         return stats
 
     # --- checkpoints ------------------------------------------------------------------------------

@@ -11,17 +11,12 @@ import numpy as np
 
 from actformer.data.feeder import Feeder
 from actformer.data.format import load_dataset
+from actformer.metrics import partner_distances
 from actformer.noise import seeded_noise
 from actformer.recognizer import sample_windows
 from actformer.sampling import load_sampler
 
 BANDS = [(0, 0.5), (0.5, 0.8), (0.8, 1.2), (1.2, 1.6), (1.6, np.inf)]
-
-
-def per_clip_distance(joints):
-    """(N, P >= 2, T, 25, 3) -> (N,) mean horizontal root distance of persons 1 and 2 over the clip."""
-    ground = np.asarray(joints)[:, :2, :, 0][..., [0, 2]]
-    return np.linalg.norm(ground[:, 0] - ground[:, 1], axis=-1).mean(1)
 
 
 def line(name, d):
@@ -41,11 +36,11 @@ def main():
     if s.meta["persons"] < 2:
         raise SystemExit(f"{args.model}: a one-person model has no partner")
     noise = np.concatenate([seeded_noise(i, 1, s.meta["latent_size"], s.meta["frames"]) for i in range(args.clips)])
-    print(line("generated", per_clip_distance(s(np.full(args.clips, args.class_id, np.int64), noise))))
+    print(line("generated", partner_distances(s(np.full(args.clips, args.class_id, np.int64), noise))))
     ds = load_dataset(args.data)
     for split, name in (("train", "real training windows"), ("test", "real held-out windows")):
         real, _ = sample_windows(Feeder(ds, split=split, frames=s.meta["frames"]), args.windows, np.random.default_rng(0))
-        print(line(name, per_clip_distance(real)))
+        print(line(name, partner_distances(real)))
 
 
 if __name__ == "__main__":

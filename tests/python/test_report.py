@@ -161,7 +161,7 @@ def test_partner_distance_diagnostic_measures_each_clip_root_to_root_on_the_grou
     j[0, 1, :, :, 0] = 1.0                                   # 1 m apart along x, the whole clip
     j[1, 1, :, :, 2] = np.linspace(0, 4, 5)[:, None]          # walking away along z: 0..4 m, mean 2
     j[:, 1, :, :, 1] = 5.0                                    # height does not count
-    assert np.allclose(pd.per_clip_distance(j), [1.0, 2.0])
+    assert np.allclose(pd.partner_distances(j), [1.0, 2.0])    # metrics.partner_distances, per clip
     text = pd.line("x", np.array([0.3, 0.6, 1.0, 1.3, 2.0]))
     assert "mean 1.04 m" in text and text.count(" 20 %") == 5
 
