@@ -100,18 +100,28 @@ def section(model_id):
                   f"{jit['unfiltered']:.1f} → {jit['filtered']:.1f} m/s², data {jit['data']:.1f}" if jit else "")
                   + ")." + (" The 'no post-filter' column is the same weights without it, same protocol." if unf else
                             " Its effect on the same weights was measured under the earlier protocol (docs/status.md)."), ""]
+    copies = res.get("copy_of_training") or {}
+    # evaluations since the twenty-first session score every non-FID row on the training takes too:
+    # a column, so that what the split itself does (held-out takes unlike the training takes) shows
+    train_column = any(k != "fid_heldout" for k in copies)
     head = "| metric | generated (shipped) |" + (" generated, no post-filter |" if unf else "") + \
-           " reference | the reference is | generated / reference |"
-    lines += [head, "|" + "---|" * (5 + bool(unf))]
+           " reference | the reference is | generated / reference |" + \
+           (" a copy of the training takes |" if train_column else "")
+    lines += [head, "|" + "---|" * (5 + bool(unf) + train_column)]
     for key, name in ROWS:
         if key not in res["generated"]:
             continue
         ratio = res.get("ratio", {}).get(key)
         mid = f" {cell(unf['generated'].get(key))} |" if unf else ""
+        last = f" {cell(copies[key]) if copies.get(key) else ''} |" if train_column else ""
         lines.append(f"| {name} | {cell(res['generated'].get(key))} |{mid} {cell(res['real'].get(key))} | "
-                     f"{short_reference(res['reference_names'][key])} | {cell(ratio, 2) if ratio else ''} |")
-    copy = (res.get("copy_of_training") or {}).get("fid_heldout")
-    if copy:
+                     f"{short_reference(res['reference_names'][key])} | {cell(ratio, 2) if ratio else ''} |{last}")
+    copy = copies.get("fid_heldout")
+    if train_column:
+        lines += ["", "A copy of the training takes: what a generator that reproduced its training takes exactly "
+                      "would score in each row (windows of all training takes; for FID, scored against the held-out "
+                      "takes): the part of a gap that the split itself makes."]
+    elif copy:
         lines.append("| FID vs held-out takes of a copy of the training takes |" + (" |" if unf else "") +
                      f" | {cell(copy)} | what a generator that reproduced its training takes exactly would score "
                      f"(the held-out styles' shift) | |")

@@ -20,6 +20,9 @@ Rows (generated | reference, each reference named for what it is):
                 copied its training takes exactly would score on the headline (style shift)
   accuracy, diversity, multimodality, motion statistics
                 generated                | windows of all held-out takes (bootstrapped over takes)
+                and beside them (copy_of_training) the same rows on windows of all training takes:
+                what a copy of the training takes would score, so that a gap the split itself
+                makes (e.g. held-out couples standing closer than the training couples) shows
   edge_step_ratio  over 8 clips per class: the 95th percentile of the largest joint jump per
                 frame in the first and last 3 steps / the same in the middles (real: ~1.0)
   edge_worst_ratio the worst such jump at the ends / the middles' 95th percentile (a maximum,
@@ -347,6 +350,13 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
                       for c in classes}
         probe, probe_labels = windows(split, everything, S, rr)
         e_probe = emb_real(probe)
+        if held_out:  # the same rows on the training takes (own stream: the other rows' draws stay put)
+            rc = np.random.default_rng([cfg.seed, r + 1, 1])
+            tr = feeders["train"]
+            every_train = {c: rc.choice(np.flatnonzero(tr.labels == c), size=int((tr.labels == c).sum()), replace=True)
+                           for c in classes}
+            train_probe, train_probe_labels = windows(tr, every_train, S, rc)
+            e_train_probe = emb_real(train_probe)
 
         g, real, copy, ratio = {}, {}, {}, {}
         for prefix, v in fids(e_gen, e_tx).items():
@@ -362,10 +372,13 @@ def evaluate(sampler, dataset, recognizer, cfg=None, progress=True, transfer=Fal
         for k in g:
             if k.startswith("fid"):
                 ratio[k] = g[k] / max(real[k], 1e-12)
-        for who, d, e, labels, joints in (("generated", g, e_gen, gen_labels, gen),
-                                          ("real", real, e_probe, probe_labels, probe)):
+        sets = [("generated", g, e_gen, gen_labels, gen), ("real", real, e_probe, probe_labels, probe)]
+        if held_out:
+            sets.append(("copy", copy, e_train_probe, train_probe_labels, train_probe))
+        for who, d, e, labels, joints in sets:
             d["accuracy"], rec = accuracy(e, labels, C)
-            recalls[who].append(rec)
+            if who != "copy":
+                recalls[who].append(rec)
             d["diversity"] = metrics.diversity(e["features"], rr, cfg.diversity_pairs)
             d["multimodality"] = metrics.multimodality(e["features"], labels, rr, cfg.multimodality_pairs)
             d.update(metrics.motion_statistics(joints, dataset.fps))
@@ -470,8 +483,12 @@ def format_table(results):
             continue
         g, r = results["generated"][k], results["real"].get(k)
         ratio = results["ratio"].get(k)
-        lines.append(f"{name:<22} {cell(g):>26} {cell(r):>26} {ratio['mean'] if ratio else float('nan'):>8.2f}  "
-                     f"{results['reference_names'][k]}")
+        line = (f"{name:<22} {cell(g):>26} {cell(r):>26} {ratio['mean'] if ratio else float('nan'):>8.2f}  "
+                f"{results['reference_names'][k]}")
+        train = results.get("copy_of_training", {}).get(k)
+        if train and k != "fid_heldout":
+            line += f"; training takes {cell(train)}"
+        lines.append(line)
     copy = results.get("copy_of_training", {}).get("fid_heldout")
     if copy:
         lines.append(f"{'copy of training':<22} {'':>26} {cell(copy):>26} {'':>8}  {REFERENCE_NAMES['fid_heldout_copy']}")

@@ -589,7 +589,7 @@ def test_embedding_cache_gives_the_same_results_and_only_real_features(rec1, dat
     plain = ev.evaluate(FakeSampler(1, data1.limb_lengths), data1, rec, cfg, progress=False)
     first = ev.evaluate(FakeSampler(1, data1.limb_lengths), data1, rec, cfg, progress=False, cache_dir=tmp_path)
     entries = sorted(tmp_path.glob("*.npz"))
-    assert len(entries) == 2 * 6  # per round: training X', Y', held-out X, Y, probe, all training takes
+    assert len(entries) == 2 * 7  # per round: training X', Y', held-out X, Y, probe, training probe, all training takes
     second = ev.evaluate(FakeSampler(1, data1.limb_lengths, broken=True), data1, rec, cfg, progress=False,
                          cache_dir=tmp_path)
     assert sorted(tmp_path.glob("*.npz")) == entries  # nothing new: the generated motion is not kept
@@ -622,3 +622,17 @@ def test_edge_jump_share_holds_each_clip_to_its_own_middle():
     assert metrics.edge_jump_share(np.stack([slow, fast, popping, slow])) == 0.25
     with pytest.raises(ValueError, match="joints must be"):
         metrics.edge_jump_share(np.zeros((2, 1, 8, 25, 3)))
+
+
+def test_training_takes_column_is_what_a_copy_of_them_scores(styled):
+    """Beside the held-out reference, every non-FID row is also scored on the training takes: a
+    replay of the training takes must land on that column, and the held-out takes (another style,
+    a third of the swing) must stand apart from it, so a gap the split makes is told from the model's."""
+    data, rec = styled
+    copy = ev.evaluate(SplitReplay(data, "train"), data, rec, CFG, progress=False)
+    g, train, held = copy["generated"], copy["copy_of_training"], copy["real"]
+    for k in ("diversity", "multimodality", "joint_speed", "root_speed"):
+        assert abs(g[k]["mean"] / train[k]["mean"] - 1) < 0.1, k
+    assert train["diversity"]["mean"] > 2 * held["diversity"]["mean"]  # the wider swing
+    assert len(train["joint_speed"]["values"]) == CFG.repeats
+    assert "training takes" in ev.format_table(copy)

@@ -155,6 +155,34 @@ def test_results_table_names_the_networks_from_their_fields():
     assert text.endswith("its clip ends repaired at step 4,600 (fit)")
 
 
+def test_results_table_shows_the_training_takes_beside_the_held_out_reference(tmp_path, monkeypatch):
+    """An evaluation that scored the rows on the training takes too gets their column (the copy's
+    FID moves into it); one without them keeps the separate copy row."""
+    import json
+    import shutil
+    rt = _script("results_table")
+    root = Path(__file__).resolve().parents[2]
+    res = json.loads((root / "docs" / "results" / "cmu-2p.json").read_text())
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    (tmp_path / "public" / "models").mkdir(parents=True)
+    shutil.copy(root / "public" / "models" / "cmu-2p.json", tmp_path / "public" / "models")
+    monkeypatch.setattr(rt, "ROOT", tmp_path)
+    entry = lambda m: {"mean": m, "lo": m - 0.01, "hi": m + 0.01, "values": [m]}
+    res["copy_of_training"] = {"fid_heldout": entry(13.9), "partner_distance": entry(0.8)}
+    (tmp_path / "docs" / "results" / "cmu-2p.json").write_text(json.dumps(res))
+    text = rt.section("cmu-2p")
+    assert "| a copy of the training takes |" in text
+    partner = next(line for line in text.splitlines() if line.startswith("| partner distance"))
+    assert partner.endswith("| 0.800 [0.790, 0.810] |") and "real held-out takes" in partner
+    fid = next(line for line in text.splitlines() if line.startswith("| FID vs held-out takes ↓"))
+    assert fid.endswith("| 13.900 [13.890, 13.910] |")
+    assert "| FID vs held-out takes of a copy" not in text
+    res["copy_of_training"] = {"fid_heldout": entry(13.9)}  # an older evaluation: the row, no column
+    (tmp_path / "docs" / "results" / "cmu-2p.json").write_text(json.dumps(res))
+    text = rt.section("cmu-2p")
+    assert "| a copy of the training takes |" not in text and "| FID vs held-out takes of a copy" in text
+
+
 def test_partner_distance_diagnostic_measures_each_clip_root_to_root_on_the_ground():
     pd = _script("diagnostics/partner_distance")
     j = np.zeros((2, 2, 5, 25, 3))
