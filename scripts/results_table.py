@@ -18,6 +18,7 @@ ROWS = [("fid_heldout", "FID vs held-out takes ↓"), ("fid_train", "FID vs trai
         ("diversity", "diversity →ref"), ("multimodality", "multimodality →ref"),
         ("joint_speed", "joint speed, m/s →ref"), ("root_speed", "root speed, m/s →ref"),
         ("root_jitter", "root jitter, m/s² →ref"), ("partner_distance", "partner distance, m →ref"),
+        ("partner_facing", "partners facing each other, cos →ref"),
         ("edge_step_ratio", "clip-end jumps, p95 ends / middle →ref"),
         ("edge_worst_ratio", "clip-end worst jump / middle p95 →ref"),
         ("edge_jump_share", "clips whose ends jump > 1.5× their own middle's p95 ↓")]

@@ -88,6 +88,7 @@ METRICS = {
     "root_speed": "root speed (m/s)",
     "root_jitter": "root jitter (m/s²)",
     "partner_distance": "partner dist. (m)",
+    "partner_facing": "partners facing",
     "edge_step_ratio": "clip-end jumps (p95)",
     "edge_worst_ratio": "clip-end worst jump",
     "edge_jump_share": "clips jumping at the ends",

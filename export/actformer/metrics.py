@@ -108,12 +108,35 @@ def partner_distances(joints):
     return np.linalg.norm(ground[:, 0] - ground[:, 1], axis=-1).mean(1)
 
 
+def facing_directions(joints):
+    """joints (..., 25, 3), y up -> (..., 2): the unit horizontal (x, z) direction the body faces,
+    perpendicular to its left-to-right line across shoulders and hips (NTU joints 4/8, 12/16).
+    Right-handed: facing +z, the right side is at -x (on the real takes this is where the feet
+    point, 99.6 % of cmu-2p frames)."""
+    j = np.asarray(joints, np.float64)
+    across = (j[..., 8, :] - j[..., 4, :] + j[..., 16, :] - j[..., 12, :])[..., [0, 2]]
+    forward = np.stack([across[..., 1], -across[..., 0]], -1)
+    return forward / np.maximum(np.linalg.norm(forward, axis=-1, keepdims=True), 1e-9)
+
+
+def partner_facing(joints):
+    """joints (N, P >= 2, T, 25, 3) -> (N,): per clip, how squarely persons 1 and 2 face each
+    other: the cosine between each one's facing direction and the direction to the partner's
+    root, averaged over both and the frames (1: face to face; 0: side on; -1: turned away)."""
+    j = np.asarray(joints, np.float64)[:, :2]
+    ground = j[:, :, :, 0][..., [0, 2]]
+    to_partner = ground[:, ::-1] - ground
+    to_partner /= np.maximum(np.linalg.norm(to_partner, axis=-1, keepdims=True), 1e-9)
+    return (facing_directions(j) * to_partner).sum(-1).mean(axis=(1, 2))
+
+
 def motion_statistics(joints, fps):
     """joints (N, P, T, 25, 3) in metres -> mean over samples, persons and frames of
       joint_speed       speed of the joints relative to their own root (m/s): how much the body moves
       root_speed        horizontal speed of the root (m/s): travel
       root_jitter       magnitude of the root's acceleration (m/s^2): shaking from frame to frame
-      partner_distance  horizontal distance between the roots of persons 1 and 2 (m; P > 1 only)"""
+      partner_distance  horizontal distance between the roots of persons 1 and 2 (m; P > 1 only)
+      partner_facing    how squarely they face each other (partner_facing: 1 face to face; P > 1)"""
     j = np.asarray(joints, np.float64)
     if j.ndim != 5 or j.shape[-2:] != (25, 3) or j.shape[2] < 3:
         raise ValueError(f"joints must be (N, P, T >= 3, 25, 3), got {j.shape}")
@@ -127,6 +150,7 @@ def motion_statistics(joints, fps):
     }
     if j.shape[1] > 1:
         out["partner_distance"] = float(partner_distances(j).mean())  # clips share T: the mean over all frames
+        out["partner_facing"] = float(partner_facing(j).mean())
     return out
 
 

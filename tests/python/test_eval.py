@@ -87,6 +87,27 @@ def test_accuracy_is_mean_per_class_recall():
     assert np.isnan(metrics.per_class_recall(pred, labels, 3)[2])
 
 
+def test_partner_facing_reads_how_the_couple_turns_to_each_other():
+    """Two bodies 1 m apart along x: face to face gives 1, back to back -1, one facing the other
+    while the other looks along z 0.5; the facing direction is where the feet point."""
+    body = np.zeros((25, 3))
+    body[[4, 12], 0], body[[8, 16], 0] = 0.2, -0.2     # facing +z: the left side at +x, the right at -x
+    body[[15, 19], 2] = 0.15                           # toes ahead of the ankles
+    turn = lambda b, deg: b @ np.array([[np.cos(np.radians(deg)), 0, -np.sin(np.radians(deg))], [0, 1, 0],
+                                        [np.sin(np.radians(deg)), 0, np.cos(np.radians(deg))]])
+    assert np.allclose(metrics.facing_directions(body), [0, 1])
+    assert np.allclose(metrics.facing_directions(turn(body, 90)), [1, 0])  # turned to face +x
+    def couple(a_deg, b_deg):
+        j = np.zeros((1, 2, 4, 25, 3))
+        j[0, 0] = turn(body, a_deg)
+        j[0, 1] = turn(body, b_deg) + [1.0, 0, 0]
+        return j
+    assert metrics.partner_facing(couple(90, -90)) == pytest.approx([1.0])
+    assert metrics.partner_facing(couple(-90, 90)) == pytest.approx([-1.0])
+    assert metrics.partner_facing(couple(90, 0)) == pytest.approx([0.5])
+    assert metrics.motion_statistics(couple(90, -90), 30)["partner_facing"] == pytest.approx(1.0)
+
+
 def test_motion_statistics_on_constructed_motion():
     fps, T = 30, 61
     t = np.arange(T) / fps
@@ -107,6 +128,7 @@ def test_motion_statistics_on_constructed_motion():
     assert s["root_jitter"] == pytest.approx(0.04 * fps * fps, rel=1e-6)  # |x'' | = 4 cm per frame^2
     assert s["joint_speed"] > 1.0 / 25                       # one joint of 25 moves at >= 1 m/s
     assert "partner_distance" not in metrics.motion_statistics(j[:, :1], fps)
+    assert "partner_facing" not in metrics.motion_statistics(j[:, :1], fps)
     with pytest.raises(ValueError, match="joints must be"):
         metrics.motion_statistics(j[..., :2], fps)
 
