@@ -104,6 +104,10 @@ class TrainConfig:
     # gradient on generated couples points apart (docs/status.md, twentieth session), so the GAN
     # loss alone lets them drift. 0 = off (the paper). Needs model.persons >= 2.
     distance_match: float = 0.0
+    # Partner-facing matching (beyond the paper, issue 13): the same for how squarely the partners
+    # face each other (metrics.partner_facing, per clip): the couples face each other more squarely
+    # than the real ones (0.87 against 0.71 training, 0.58 held-out), who turn. 0 = off (the paper).
+    facing_match: float = 0.0
     checkpoint_every: int = 200  # cycles
     # Also keep the checkpoint of every keep_every-th cycle as step-N.pt beside last.pt (a multiple of
     # checkpoint_every; 0 = last.pt only), so a run's steps can be evaluated and chosen among afterwards.
@@ -179,6 +183,8 @@ def validate(cfg: Config):
         (t.negative_pairs == 0 or m.persons >= 2, "train.negative_pairs needs model.persons >= 2 (partners to push apart)"),
         (t.distance_match >= 0, "train.distance_match must be >= 0 (0 = off)"),
         (t.distance_match == 0 or m.persons >= 2, "train.distance_match needs model.persons >= 2 (partners to measure)"),
+        (t.facing_match >= 0, "train.facing_match must be >= 0 (0 = off)"),
+        (t.facing_match == 0 or m.persons >= 2, "train.facing_match needs model.persons >= 2 (partners to measure)"),
         (0 < t.negative_push_min <= t.negative_push_max,
          f"train.negative_push_min..max must satisfy 0 < min <= max metres, got "
          f"{t.negative_push_min}..{t.negative_push_max}"),

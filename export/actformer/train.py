@@ -113,6 +113,22 @@ def distance_wasserstein(fake, real):
     return wasserstein_1d(partner_distance(fake), partner_distance(real))
 
 
+def partner_facing(x):
+    """Canonical two-person channels x [B, 6, 25, T] -> [B]: how squarely the partners face each other
+    (metrics.partner_facing's measure, per clip: the cosine between each one's facing direction and
+    the direction to the partner's root, over both and the window). The facing direction is read off
+    the unit limb directions across shoulders and hips (the metric weighs them by their lengths)."""
+    b, _, _, t = x.shape
+    p = x.view(b, 2, 3, 25, t)
+    across = (p[:, :, :, 8] - p[:, :, :, 4] + p[:, :, :, 16] - p[:, :, :, 12])[:, :, [0, 2]]  # [B, 2, 2, T]
+    forward = torch.stack([across[:, :, 1], -across[:, :, 0]], 2)
+    forward = forward / forward.norm(dim=2, keepdim=True).clamp_min(1e-6)
+    root = p[:, :, [0, 2], 0]                                   # [B, 2, 2, T]
+    to_partner = root.flip(1) - root
+    to_partner = to_partner / to_partner.norm(dim=2, keepdim=True).clamp_min(1e-6)
+    return (forward * to_partner).sum(2).mean((1, 2))
+
+
 def push_partners(x, metres):
     """Canonical two-person channels x [B, 6, 25, T] with the partners moved `metres` [B] further
     apart on the ground, each half of it, along their mean separation over the window (where they
@@ -302,13 +318,18 @@ class Trainer:
                 fake = time_reflect(fake, self.gen)
             loss_g = -self.D(fake, y).float().mean()
         loss = loss_g
-        dist_gap = None
-        if t.distance_match > 0:
+        dist_gap = facing_gap = None
+        if t.distance_match > 0 or t.facing_match > 0:
             x_ref, _ = self.feeder.sample_batch(b, self.np_rng)
             x_ref = x_ref.to(self.device)
+        if t.distance_match > 0:
             d_fake, d_ref = partner_distance(motion), partner_distance(x_ref)
             loss = loss + t.distance_match * wasserstein_1d(d_fake, d_ref)
             dist_gap = (d_fake.mean() - d_ref.mean()).item()
+        if t.facing_match > 0:
+            f_fake, f_ref = partner_facing(motion), partner_facing(x_ref)
+            loss = loss + t.facing_match * wasserstein_1d(f_fake, f_ref)
+            facing_gap = (f_fake.mean() - f_ref.mean()).item()
         if t.mode_seeking > 0:
             ratio = mode_seeking_ratio(motion[:half], motion[half:], z[:half], z[half:])
             loss = loss + t.mode_seeking / (ratio + 1e-5)
@@ -334,6 +355,8 @@ class Trainer:
             stats["ms_ratio"] = ms_value  # mean |G(z1) - G(z2)| / mean |z1 - z2| over the paired halves
         if dist_gap is not None:
             stats["dist_gap"] = dist_gap  # generated minus real mean partner distance in this step's batches (m)
+        if facing_gap is not None:
+            stats["facing_gap"] = facing_gap  # generated minus real mean partner facing (cosine)
         return stats
 
     # --- checkpoints ------------------------------------------------------------------------------
@@ -536,6 +559,10 @@ def parse_args(argv=None):
     ap.add_argument("--distance-match", type=float, metavar="WEIGHT",
                     help="the generator also pays WEIGHT x the 1-D Wasserstein distance (m) between its clips' partner "
                          "distances and a real batch's (two-person models; 0 = off, the paper; also on resume)")
+    ap.add_argument("--facing-match", type=float, metavar="WEIGHT",
+                    help="the generator also pays WEIGHT x the 1-D Wasserstein distance between how squarely its "
+                         "clips' partners face each other (cosine) and a real batch's (two-person models; 0 = off, "
+                         "the paper; also on resume)")
     ap.add_argument("--negative-push", type=float, nargs=2, metavar=("MIN", "MAX"),
                     help="how far the negative pairs' partners are pushed apart, uniformly MIN..MAX metres "
                          "(0.4 1.5; smaller = harder negatives; also on resume)")
@@ -633,7 +660,7 @@ def main(argv=None):
                        ("augment", args.augment),
                        ("d_steps", args.d_steps), ("lr_g", args.lr_g), ("lr_d", args.lr_d), ("r1", args.r1),
                        ("mode_seeking", args.mode_seeking), ("negative_pairs", args.negative_pairs),
-                       ("distance_match", args.distance_match),
+                       ("distance_match", args.distance_match), ("facing_match", args.facing_match),
                        ("d_time_reflect", args.d_time_reflect), ("scene_mirror", args.scene_mirror),
                        ("scene_rotate", args.scene_rotate), ("scene_speed", args.scene_speed)):
         if value is not None:

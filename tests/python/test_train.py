@@ -702,3 +702,46 @@ def test_distance_match_pulls_the_generated_partners_to_the_real_distance(tiny_d
     with pytest.raises(ConfigError, match="distance_match needs model.persons >= 2"):
         from_dict({**SMALL, "model": {**SMALL["model"], "persons": 1}, "train": {**SMALL["train"], "distance_match": 1.0}})
     assert_resume_adds_log_column(tmp_path, data, "--distance-match", "1.0", "dist_gap")
+
+
+def test_partner_facing_in_channels_reads_like_the_metric():
+    """The generator's term measures what the evaluation reports (metrics.partner_facing), from the
+    channels' unit limb directions: equal on a constructed couple, and close on real couples."""
+    from actformer import metrics
+    from actformer.skeleton import to_canonical
+    body = np.zeros((25, 3))
+    body[[4, 12], 0], body[[8, 16], 0] = 0.2, -0.2      # facing +z
+    body[[4, 8], 1], body[20, 1] = 0.5, 0.5
+    turn = lambda b, deg: b @ np.array([[np.cos(np.radians(deg)), 0, -np.sin(np.radians(deg))], [0, 1, 0],
+                                        [np.sin(np.radians(deg)), 0, np.cos(np.radians(deg))]])
+    j = np.zeros((3, 2, 4, 25, 3))
+    for i, (a, b) in enumerate([(90, -90), (-90, 90), (90, 0)]):
+        j[i, 0], j[i, 1] = turn(body, a), turn(body, b) + [1.0, 0, 0]
+    x = T.motion_to_channels(torch.tensor(to_canonical(j), dtype=torch.float32))
+    assert torch.allclose(T.partner_facing(x), torch.tensor([1.0, -1.0, 0.5]), atol=1e-5)
+    assert np.allclose(metrics.partner_facing(j), [1.0, -1.0, 0.5])
+
+
+def test_facing_match_pulls_the_generated_facing_to_the_real_one(tiny_dataset, tmp_path):
+    """Descending the term turns side-on couples toward a face-to-face real batch (its gradient goes
+    through the limb directions, not only the roots); the trainer logs it and refuses one person."""
+    torch.manual_seed(0)
+    x = torch.randn(8, 6, 25, 6) * 0.3
+    x[:, 3, 0] += 1.0                                   # person 2 a metre along x
+    x.requires_grad_(True)
+    target = torch.full((8,), 0.95)                     # a real batch that faces squarely
+    opt = torch.optim.SGD([x], lr=0.5)
+    before = T.partner_facing(x).mean().item()
+    for _ in range(60):
+        opt.zero_grad()
+        T.wasserstein_1d(T.partner_facing(x), target).backward()
+        opt.step()
+    after = T.partner_facing(x).mean().item()
+    assert after > 0.8 and after - before > 0.5, (before, after)
+    data = tiny_dataset(persons=2)
+    cfg = from_dict({**SMALL, "data": str(data), "train": {**SMALL["train"], "facing_match": 1.0, "d_steps": 1}})
+    stats = T.Trainer(cfg, load_dataset(data), tmp_path / "fm").cycle()
+    assert np.isfinite(stats["facing_gap"])
+    with pytest.raises(ConfigError, match="facing_match needs model.persons >= 2"):
+        from_dict({**SMALL, "model": {**SMALL["model"], "persons": 1}, "train": {**SMALL["train"], "facing_match": 1.0}})
+    assert_resume_adds_log_column(tmp_path, data, "--facing-match", "1.0", "facing_gap")
