@@ -80,6 +80,40 @@ def test_two_persons_keep_relative_placement(tmp_path):
         np.testing.assert_allclose(gap[:, 1], 0, atol=0.05)
 
 
+def test_trim_keeps_the_span_and_records_it(tmp_path):
+    """A recipe's trim keeps only its frames of a take (and says so in the metadata); the skeleton
+    and the untrimmed takes stay as they were."""
+    full = load_dataset(tiny(tmp_path, "full.npz"))
+    src = tmp_path / "src"
+    jobs = [(f"take{k}", lab, "extra" if lab < 0 else ("test" if k == 1 else "train"), [f"t{k}_p0.bvh"], f"toy {k}")
+            for k, lab in enumerate((0, 0, 1, -1))]
+    out = build_from_bvh(tmp_path / "trim.npz", "tiny", 1, [("c0", "class 0"), ("c1", "class 1")], jobs, src,
+                         trim=lambda name, label, joints: (10, 70) if name == "take0" else None,
+                         trim_rule="toy rule", split_rule="take1 -> test", licence="test", attribution="test")
+    ds = load_dataset(out)
+    assert ds.meta["trim"] == {"rule": "toy rule", "takes": {"take0": [10, 70, 90]}}
+    assert [t.frames for t in ds.takes] == [60, 70, 130, 20]
+    np.testing.assert_array_equal(ds.limb_lengths, full.limb_lengths)
+    np.testing.assert_allclose(ds.joints(ds.takes[0])[:, :, 1:] - ds.joints(ds.takes[0])[:, :, :1],
+                               full.joints(full.takes[0])[:, 10:70, 1:] - full.joints(full.takes[0])[:, 10:70, :1],
+                               atol=1e-5)  # the same poses, re-centred on the kept frames
+    np.testing.assert_array_equal(ds.takes[2].motion, full.takes[2].motion)
+
+
+def test_dance_span_cuts_the_walk_in_and_out():
+    from actformer.data.sources.cmu import dance_span
+    t = np.arange(100)
+    gap = np.where(t < 20, 2.0 - t * 0.06, np.where(t >= 80, 0.6 + (t - 80) * 0.07, 0.6))  # meet, dance, part
+    gap[50] = 1.5  # an open turn in the middle stays
+    joints = np.zeros((2, 100, 25, 3))
+    joints[1, :, :, 0] = gap[:, None]
+    joints[:, :, :, 1] = 5.0  # height does not count
+    start, stop = dance_span(joints, reach=1.2)
+    assert (start, stop) == (np.flatnonzero(gap <= 1.2)[0], np.flatnonzero(gap <= 1.2)[-1] + 1) == (14, 89)
+    with pytest.raises(ValueError, match="never come within 0.5 m"):
+        dance_span(joints, reach=0.5)
+
+
 def test_failed_build_leaves_nothing(tmp_path):
     src = tmp_path / "src"
     src.mkdir()
@@ -155,6 +189,13 @@ def test_real_cmu_build(tmp_path):
     assert 1.2 < np.median(j[:, :, 3, 1]) < 1.9  # heads up, metres
     gap = np.linalg.norm(j[1, :, 0, [0, 2]] - j[0, :, 0, [0, 2]], axis=0)
     assert 0.3 < np.median(gap) < 1.2  # partners dance close together
+    salsa = [t for t in ds.takes if t.label == 0]
+    assert set(ds.meta["trim"]["takes"]) == {t.name for t in salsa}  # every take has a walk-in to cut
+    for t in salsa:  # the walk-in and walk-out are cut: each take starts and ends with the partners close
+        j = ds.joints(t)
+        gap = np.linalg.norm(j[1, :, 0][:, [0, 2]] - j[0, :, 0][:, [0, 2]], axis=-1)
+        assert gap[0] <= 1.2 and gap[-1] <= 1.2 and np.median(gap) < 0.8, t.name
+        assert t.frames == ds.meta["trim"]["takes"][t.name][1] - ds.meta["trim"]["takes"][t.name][0]
     for t in (ds.takes[0], extra[0]):  # Daz and MotionBuilder skeletons: left is the person's left
         j = ds.joints(t)
         for p in range(2):
