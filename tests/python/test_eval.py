@@ -12,6 +12,7 @@ import torch
 from actformer import evaluate as ev
 from actformer import metrics
 from actformer import recognizer as rz
+from actformer.sequence import rotate_y
 from actformer.skeleton import NUM_JOINTS, fk, limb_lengths
 
 torch.set_num_threads(1)
@@ -93,8 +94,7 @@ def test_partner_facing_reads_how_the_couple_turns_to_each_other():
     body = np.zeros((25, 3))
     body[[4, 12], 0], body[[8, 16], 0] = 0.2, -0.2     # facing +z: the left side at +x, the right at -x
     body[[15, 19], 2] = 0.15                           # toes ahead of the ankles
-    turn = lambda b, deg: b @ np.array([[np.cos(np.radians(deg)), 0, -np.sin(np.radians(deg))], [0, 1, 0],
-                                        [np.sin(np.radians(deg)), 0, np.cos(np.radians(deg))]])
+    turn = lambda b, deg: rotate_y(b, np.radians(deg))  # about the vertical, as the sequence code turns
     assert np.allclose(metrics.facing_directions(body), [0, 1])
     assert np.allclose(metrics.facing_directions(turn(body, 90)), [1, 0])  # turned to face +x
     def couple(a_deg, b_deg):

@@ -14,6 +14,7 @@ from actformer import train as T
 from actformer.checkpoint import load_checkpoint
 from actformer.config import ConfigError, from_dict
 from actformer.data.dataset import load_dataset
+from actformer.sequence import rotate_y
 
 SMALL = {"name": "small", "model": {"persons": 2, "num_classes": 2, "embed_dim": 32, "num_heads": 4, "depth": 1},
          "train": {"batch_size": 4, "checkpoint_every": 1, "ema": 0.9, "seed": 3}}
@@ -706,14 +707,14 @@ def test_distance_match_pulls_the_generated_partners_to_the_real_distance(tiny_d
 
 def test_partner_facing_in_channels_reads_like_the_metric():
     """The generator's term measures what the evaluation reports (metrics.partner_facing), from the
-    channels' unit limb directions: equal on a constructed couple, and close on real couples."""
+    channels' unit limb directions: equal on constructed couples (face to face, back to back,
+    one side on)."""
     from actformer import metrics
     from actformer.skeleton import to_canonical
     body = np.zeros((25, 3))
     body[[4, 12], 0], body[[8, 16], 0] = 0.2, -0.2      # facing +z
     body[[4, 8], 1], body[20, 1] = 0.5, 0.5
-    turn = lambda b, deg: b @ np.array([[np.cos(np.radians(deg)), 0, -np.sin(np.radians(deg))], [0, 1, 0],
-                                        [np.sin(np.radians(deg)), 0, np.cos(np.radians(deg))]])
+    turn = lambda b, deg: rotate_y(b, np.radians(deg))  # about the vertical, as the sequence code turns
     j = np.zeros((3, 2, 4, 25, 3))
     for i, (a, b) in enumerate([(90, -90), (-90, 90), (90, 0)]):
         j[i, 0], j[i, 1] = turn(body, a), turn(body, b) + [1.0, 0, 0]
