@@ -4,6 +4,7 @@ Small and single-threaded: the machine is shared with training runs.
 """
 import copy
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -658,3 +659,78 @@ def test_training_takes_column_is_what_a_copy_of_them_scores(styled):
     assert train["diversity"]["mean"] > 2 * held["diversity"]["mean"]  # the wider swing
     assert len(train["joint_speed"]["values"]) == CFG.repeats
     assert "training takes" in ev.format_table(copy)
+
+
+# --------------------------------------------------------------------------------------------
+# choosing the step to ship (actformer.select_step)
+
+class FrozenSampler(FakeSampler):
+    """Every clip of a class the same, whatever the noise: a collapsed generator (no multimodality)."""
+
+    def __call__(self, class_id, noise):
+        fixed = np.full_like(noise[:1], 1e-3)
+        return np.concatenate([super(FrozenSampler, self).__call__(class_id[i:i + 1], fixed)
+                               for i in range(len(class_id))])
+
+
+def test_select_step_rules_on_constructed_rows():
+    from actformer import select_step as sel
+    targets = dict(min_diversity=0.8, min_multimodality=0.8, speed_tolerance=0.25, max_partner_ratio=1.2)
+    row = lambda step, fid, **kw: {"step": step, "fid_heldout": fid, "fid_ratio": fid / 20,  # noqa: E731
+                                   **{"diversity": 0.9, "multimodality": 0.9, "joint_speed": 1.0,
+                                      "root_speed": 1.0, "partner_distance": 1.1, **kw}}
+    rows = [row(100, 20.0, partner_distance=1.3), row(200, 22.0, joint_speed=0.7), row(300, 25.0),
+            row(400, 24.0, diversity=0.95)]
+    assert sel.misses(rows[0], **targets) == ["partner_distance"]
+    assert sel.misses(rows[1], **targets) == ["joint_speed"]
+    assert sel.choose(rows, **targets)["step"] == 400     # the lowest FID that meets every target
+    assert sel.misses(row(5, 1.0, partner_distance=float("nan")), **targets) == []  # one person: no target
+    assert sel.choose(rows[:2], **targets) is None
+
+
+def test_select_step_scores_every_kept_checkpoint_and_skips_a_collapsed_one(rec1, data1, tmp_path, monkeypatch,
+                                                                             capsys):
+    from actformer import select_step as sel
+    _, rec_path = rec1
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in ("step-100.pt", "step-200.pt", "step-300.pt", "last.pt", "step-x.pt"):
+        (run / name).write_bytes(b"")
+    loaded = []
+
+    def load(path, **_):
+        loaded.append(Path(path).name)
+        return FrozenSampler(1, data1.limb_lengths) if "200" in path else FakeSampler(1, data1.limb_lengths)
+
+    monkeypatch.setattr(ev, "_load_sampler", load)
+    args = [str(run), "--data", str(data1.path), "--recognizer", str(rec_path), "--samples-per-class", "8",
+            "--repeats", "2", "--cache-dir", str(tmp_path / "cache")]
+    chosen, rows = sel.main(args)
+    assert [r["step"] for r in rows] == [100, 200, 300] and sorted(loaded) == ["step-100.pt", "step-200.pt",
+                                                                               "step-300.pt"]
+    frozen = rows[1]
+    assert frozen["multimodality"] < 0.1 and "multimodality" in sel.misses(frozen, 0.8, 0.8, 0.25, 1.2)
+    assert chosen["step"] in (100, 300)
+    assert chosen["fid_heldout"] == min(rows[0]["fid_heldout"], rows[2]["fid_heldout"])
+    out = capsys.readouterr().out
+    assert f"chosen: step {chosen['step']}" in out and "held-out floor" in out
+    sel_dir = run / "select"
+    assert (sel_dir / "steps.png").stat().st_size > 10_000
+    assert len((sel_dir / "summary.csv").read_text().splitlines()) == 4
+    saved = json.loads((sel_dir / "step-300.json").read_text())
+    assert saved["model_step"] == 300 and saved["select_protocol"]["repeats"] == 2
+    # a second call reuses the saved scores: nothing is loaded again, the same step is chosen
+    loaded.clear()
+    again, _ = sel.main(args)
+    assert loaded == [] and again == chosen
+    # another protocol scores again; --first skips the earlier steps
+    _, rows = sel.main(args[:-4] + ["--repeats", "3", "--first", "250", "--cache-dir", str(tmp_path / "cache")])
+    assert [r["step"] for r in rows] == [300] and loaded == ["step-300.pt"]
+
+
+def test_select_step_names_what_is_missing(tmp_path):
+    from actformer import select_step as sel
+    with pytest.raises(FileNotFoundError, match="no such run folder"):
+        sel.kept_checkpoints(tmp_path / "nope")
+    with pytest.raises(FileNotFoundError, match="--keep-every"):
+        sel.kept_checkpoints(tmp_path)
