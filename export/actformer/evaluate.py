@@ -567,6 +567,14 @@ def plot_results(results, path):
 # loaders are looked up at call time so tests can swap them
 
 
+def load_references(data, recognizer, transfer=None, device="cpu"):
+    """(dataset, recognizer, the recognizer's own dataset) for the CLIs. The stale check is against
+    the data the recognizer was trained on: in transfer mode, the other dataset's."""
+    dataset = load_dataset(data)
+    rec_dataset = load_dataset(transfer) if transfer else dataset
+    return dataset, load_recognizer(recognizer, expected_sha256=rec_dataset.sha256, device=device), rec_dataset
+
+
 def _load_sampler(path, use_ema=True, **smoothing):
     return load_sampler(path, use_ema=use_ema, **smoothing)
 
@@ -606,10 +614,7 @@ def main(argv=None):
     if smoothing and Path(a.model).suffix == ".onnx":
         p.error("--smooth-root/--smooth-limbs apply to .pt checkpoints; an exported .onnx has its filter in its graph")
 
-    dataset = load_dataset(a.data)
-    rec_dataset = load_dataset(a.transfer) if a.transfer else dataset
-    # the stale check is against the data the recognizer was trained on: in transfer mode, its own
-    recognizer = load_recognizer(a.recognizer, expected_sha256=rec_dataset.sha256, device=a.device)
+    dataset, recognizer, rec_dataset = load_references(a.data, a.recognizer, a.transfer, device=a.device)
     sampler = _load_sampler(a.model, use_ema=not a.no_ema, **smoothing)
     cfg = EvalConfig(samples_per_class=a.samples_per_class, repeats=a.repeats,
                      batch_size=a.batch_size, classes=a.classes, seed=a.seed)

@@ -24,8 +24,6 @@ from pathlib import Path
 from tqdm import tqdm
 
 from . import evaluate as ev
-from .data.format import load_dataset
-from .recognizer import load_recognizer
 
 STEP_FILE = re.compile(r"^step-(\d+)\.pt$")
 
@@ -142,9 +140,7 @@ def main(argv=None):
         p.error(f"{a.run}: no step-N.pt at or after --first {a.first}")
     out_dir = Path(a.out_dir or Path(a.run) / "select")
     out_dir.mkdir(parents=True, exist_ok=True)
-    dataset = load_dataset(a.data)
-    rec_dataset = load_dataset(a.transfer) if a.transfer else dataset
-    recognizer = load_recognizer(a.recognizer, expected_sha256=rec_dataset.sha256)
+    dataset, recognizer, rec_dataset = ev.load_references(a.data, a.recognizer, a.transfer)
     cfg = ev.EvalConfig(samples_per_class=a.samples_per_class, repeats=a.repeats)
     protocol = {"data": dataset.sha256, "samples_per_class": cfg.samples_per_class, "repeats": cfg.repeats,
                 "recognizer": str(a.recognizer), "transfer": bool(a.transfer)}
