@@ -82,7 +82,7 @@ def choose(rows, **targets):
     return min(ok, key=lambda r: r["fid_heldout"]) if ok else None
 
 
-def plot_steps(rows, chosen, floor, path, targets):
+def plot_steps(rows, chosen, floor, path, missed):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -91,7 +91,7 @@ def plot_steps(rows, chosen, floor, path, targets):
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(steps, [r["fid_heldout"] for r in rows], "o-", color="tab:blue", label="FID vs held-out takes")
     ax.axhline(floor, color="tab:blue", ls=":", label=f"held-out floor ({floor:.1f})")
-    missing = [r for r in rows if misses(r, **targets)]
+    missing = [r for r in rows if missed[r["step"]]]
     if missing:
         ax.plot([r["step"] for r in missing], [r["fid_heldout"] for r in missing], "x", ms=10, color="black",
                 label="misses a target")
@@ -163,13 +163,14 @@ def main(argv=None):
     targets = dict(min_diversity=a.min_diversity, min_multimodality=a.min_multimodality,
                    speed_tolerance=a.speed_tolerance, max_partner_ratio=a.max_partner_ratio)
     chosen = choose(rows, **targets)
+    missed = {r["step"]: misses(r, **targets) for r in rows}
     with open(out_dir / "summary.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]) + ["misses"])
         w.writeheader()
         for r in rows:
-            w.writerow({**r, "misses": " ".join(misses(r, **targets))})
+            w.writerow({**r, "misses": " ".join(missed[r["step"]])})
     floor = results["real"]["fid_heldout"]["mean"]  # the same real reference for every step
-    plot_steps(rows, chosen, floor, out_dir / "steps.png", targets)
+    plot_steps(rows, chosen, floor, out_dir / "steps.png", missed)
 
     print(f"{'step':>7} {'FID':>6} {'ratio':>6} {'divers.':>8} {'multim.':>8} {'joints':>7} {'root':>6} "
           f"{'partners':>9}  misses")
@@ -179,7 +180,7 @@ def main(argv=None):
         partners = "n/a" if math.isnan(r["partner_distance"]) else f"{r['partner_distance']:.2f}x"
         print(f"{r['step']:>7} {r['fid_heldout']:6.1f} {r['fid_ratio']:6.2f} {pct(r['diversity']):>8} "
               f"{pct(r['multimodality']):>8} {pct(r['joint_speed']):>7} {pct(r['root_speed']):>6} "
-              f"{partners:>9}  {' '.join(misses(r, **targets)) or '-'}{mark}")
+              f"{partners:>9}  {' '.join(missed[r['step']]) or '-'}{mark}")
     print(f"held-out floor {floor:.1f}; ratios are generated / real held-out takes")
     if chosen:
         print(f"chosen: step {chosen['step']} (lowest FID among the steps that meet every target); "
